@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from mobility.errors import InputError
+from mobility.resistance import MR_MODELS
 from mobility.vehicles import Vehicle, load_vehicle
 
 ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
-MOTION_RESISTANCE_MODELS = ("vti-fine", "vti-fine-calibrated", "brixius", "crr")
 STEP_CONVENTIONS = ("thesis", "fastsim")
 
 KNOWN_KEYS = {
@@ -115,8 +115,8 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
     elif isinstance(lag, bool) or not isinstance(lag, int | float):
         raise InputError(src, f"'gps_lag_s' must be a number of seconds or \"auto\", got {lag!r}")
     mr = d.get("motion_resistance", "vti-fine")
-    if mr not in MOTION_RESISTANCE_MODELS:
-        raise InputError(src, f"'motion_resistance' must be one of {MOTION_RESISTANCE_MODELS}, got {mr!r}")
+    if mr not in MR_MODELS:
+        raise InputError(src, f"'motion_resistance' must be one of {tuple(MR_MODELS)}, got {mr!r}")
     step = d.get("step", "thesis")
     if step not in STEP_CONVENTIONS:
         raise InputError(src, f"'step' must be one of {STEP_CONVENTIONS}, got {step!r}")

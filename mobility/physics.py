@@ -14,6 +14,9 @@ Two step conventions (``mission.toml`` ``step``):
   m·(1+γ)·(v(t)² − v(t-1)²)/(2·dt) for inertia. Steps never cross a ``segment`` change or a time
   gap longer than ``gap_split_s``; the first second of a segment has v(t-1) = v(t).
 
+``compute_power`` only orchestrates: each term is one pure function below, the motion resistance
+one model of the registry ``mobility.resistance.MR_MODELS`` (``mission.toml`` ``motion_resistance``).
+
 Units: speed m/s, force kN or N as named, power kW. g = 9.81 m/s² (``mobility.vehicles.G_MPS2``).
 """
 from __future__ import annotations
@@ -23,7 +26,15 @@ import math
 import numpy as np
 import polars as pl
 
-from mobility.config import MissionConfig
+from mobility.config import STEP_CONVENTIONS, Atmosphere, MissionConfig
+from mobility.resistance import (
+    FLAG_COARSE,
+    FLAG_NAMES,
+    FLAG_NC,
+    FLAG_STEER,
+    INVALID_FLAGS,
+    motion_resistance_kn,
+)
 from mobility.schemas import POWER_1HZ, conform
 from mobility.terrain import Terrain
 from mobility.vehicles import G_MPS2, Accessory, Vehicle
@@ -32,112 +43,14 @@ RHO_STD_KG_M3 = 1.225  # Eq. 16: sea-level standard air density
 P_STD_KPA = 101.325
 T_STD_K = 288.16  # Eq. 16 as printed in the thesis (288.16 K, 273.16 offset)
 
-# Validity limits (clamped and flagged, never silently extrapolated).
-# VTI fine-grained MR/W = 12/Nc² + 0.007 diverges as Nc -> 0. Below NC_MIN = 5 it predicts
-# MR/W > 0.49, i.e. a wheel close to immobilisation, far outside the on-road/off-road range the
-# relation was fitted to; Nc is clamped there and the second flagged "nc-clamped" (valid = False).
-NC_MIN = 5.0
-# Brixius MR/W = 1/Bn + 0.04: same idea, clamped at Bn = 5 (MR/W = 0.24).
-BN_MIN = 5.0
-# Steered-wheel numeric Nc_α = Nc·(1 − 2.26·α^1.5) (Eq. 3) reaches zero at α = 0.581 rad. The steer
-# angle is clamped at 0.5 rad (28.6°, factor 0.20) and the second flagged "steer-clamped" (still
-# valid): with the Equinox, inner front wheel on a 5 m circle gets α = 0.60 rad by Ackermann.
-ALPHA_MAX_RAD = 0.5
-
-FLAG_STEER = 1
-FLAG_NC = 2
-FLAG_COARSE = 4
-FLAG_NAMES = {FLAG_STEER: "steer-clamped", FLAG_NC: "nc-clamped", FLAG_COARSE: "coarse-brixius"}
-INVALID_FLAGS = FLAG_NC
-
-MR_MODELS = ("vti-fine", "vti-fine-calibrated", "brixius", "crr")
-
 
 # ----------------------------------------------------------------------------------------------
-# Pure functions, one per equation
+# Pure functions, one per equation (the motion-resistance models are in mobility.resistance)
 # ----------------------------------------------------------------------------------------------
 def air_density_kg_m3(pressure_kpa, temperature_c):
     """ρ = 1.225·(P/101.325)·(288.16/(273.16 + T)), kg/m³; P in kPa, T in °C (Bozdech 2011, Eq. 16)."""
     return RHO_STD_KG_M3 * (np.asarray(pressure_kpa, float) / P_STD_KPA) * (
         T_STD_K / (273.16 + np.asarray(temperature_c, float)))
-
-
-def wheel_numeric_vti(ci_kpa, width_m, diameter_m, section_height_m, deflection_m, load_kn):
-    """VTI fine-grained wheel numeric, dimensionless (Bozdech 2011, Eq. 2; Jones et al. 2007):
-    Nc = CI·b·d / (W·(1 − δ/h)^1.5·(1 + b/d)^0.75), CI kPa, b, d, h, δ m, W kN (per tire)."""
-    return (np.asarray(ci_kpa, float) * width_m * diameter_m) / (
-        np.asarray(load_kn, float) * (1.0 - deflection_m / section_height_m) ** 1.5
-        * (1.0 + width_m / diameter_m) ** 0.75)
-
-
-def steered_wheel_numeric_vti(nc, alpha_rad):
-    """Steered-wheel numeric Nc_α = Nc·(1 − 2.26·α^1.5), α in rad (Bozdech 2011, Eq. 3). Not clamped
-    here: ``compute_power`` clamps α at ``ALPHA_MAX_RAD`` first."""
-    a = np.abs(np.asarray(alpha_rad, float))
-    return np.asarray(nc, float) * (1.0 - 2.26 * a * np.sqrt(a))
-
-
-def mr_ratio_vti_fine(nc):
-    """VTI fine-grained motion-resistance ratio MR/W = 12/Nc² + 0.007 (Bozdech 2011, Eq. 4)."""
-    nc = np.asarray(nc, float)
-    return 12.0 / (nc * nc) + 0.007
-
-
-def mr_ratio_vti_fine_calibrated(nc):
-    """Bayesian-recalibrated VTI fine-grained MR/W = 5.07/Nc^1.71 + 0.011 (Dettwiller, Vahedifard,
-    Priddy et al. 2018, J. Terramechanics 77)."""
-    return 5.07 / np.asarray(nc, float) ** 1.71 + 0.011
-
-
-def brixius_numeric(ci_kpa, width_m, diameter_m, section_height_m, deflection_m, load_kn):
-    """Brixius (1987) mobility number Bn = (CI·b·d/W)·(1 + 5δ/h)/(1 + 3b/d), dimensionless."""
-    return (np.asarray(ci_kpa, float) * width_m * diameter_m / np.asarray(load_kn, float)) * (
-        (1.0 + 5.0 * deflection_m / section_height_m) / (1.0 + 3.0 * width_m / diameter_m))
-
-
-def mr_ratio_brixius(bn):
-    """Brixius (1987) motion-resistance ratio MR/W = 1/Bn + 0.04 (the 1987 ASAE paper's form
-    without the slip term, as in MODEL.md)."""
-    return 1.0 / np.asarray(bn, float) + 0.04
-
-
-def turn_centre_x_m(vehicle: Vehicle) -> float:
-    """Longitudinal position of the turn-centre line (m from the front axle): the mean position of
-    the non-steered axles (rear axle of a car; the middle of a truck's rear tandem), or of all axles
-    if every axle steers."""
-    xs = [a.x_m for a in vehicle.axles if not a.steered] or [a.x_m for a in vehicle.axles]
-    return float(np.mean(xs))
-
-
-def steer_angles_rad(turn_radius_m, vehicle: Vehicle):
-    """Ackermann steer angles of every steered axle, inner and outer wheel, in rad.
-
-    α = atan(x_axle / (R ∓ track/2)) (MODEL.md, Bozdech 2011 Sec. 3.4.1 "from the GPS data"), with
-    x_axle the distance of the steered axle from the turn-centre line (``turn_centre_x_m``) and R
-    the turning radius of the vehicle's reference point on that line (|R|, sign = turn direction
-    ignored). Straight driving (R null, NaN, ±inf or 0) gives α = 0. Where R ≤ track/2 the inner
-    angle is π/2 (the geometry has no solution; ``compute_power`` clamps and flags it).
-
-    Returns ``{axle_index: (alpha_inner, alpha_outer)}`` (arrays shaped like ``turn_radius_m``),
-    for steered axles only. Not clamped.
-    """
-    r = np.abs(np.asarray(turn_radius_m, dtype=float))
-    straight = ~np.isfinite(r) | (r == 0)
-    xc = turn_centre_x_m(vehicle)
-    out = {}
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for i, ax in enumerate(vehicle.axles):
-            if not ax.steered:
-                continue
-            x = abs(ax.x_m - xc)
-            half = ax.track_m / 2.0
-            ri = r - half
-            ai = np.where(ri > 0, np.arctan(x / ri), np.pi / 2)
-            ao = np.arctan(x / (r + half))
-            ai = np.where(straight, 0.0, ai)
-            ao = np.where(straight, 0.0, ao)
-            out[i] = (ai, ao)
-    return out
 
 
 def gamma_wheels(vehicle: Vehicle) -> float:
@@ -148,35 +61,53 @@ def gamma_wheels(vehicle: Vehicle) -> float:
     return 0.0
 
 
-def p_mr_crr_kw(mass_kg, crr, speed_mps, grade=0.0):
-    """Rolling resistance with a constant coefficient, FASTSim's convention:
-    P = m·g·Crr·cos(atan(grade))·V / 1000, kW."""
-    return mass_kg * G_MPS2 * crr * np.cos(np.arctan(grade)) * np.asarray(speed_mps, float) / 1000.0
+def p_mr_kw(resistance_kn, speed_mps):
+    """Motion-resistance power P_MR = Σ R_i·V, kW; R kN (``mobility.resistance``), V m/s (Bozdech
+    2011, Eq. 5)."""
+    return np.asarray(resistance_kn, float) * np.asarray(speed_mps, float)
 
 
 def p_grade_kw(mass_kg, dhdt_mps):
     """Grade power P_grade = m·g·dh/dt / 1000, kW (Bozdech 2011, Eq. 9)."""
-    return mass_kg * G_MPS2 * np.asarray(dhdt_mps, float) / 1000.0
+    return (mass_kg * G_MPS2 / 1000.0) * np.asarray(dhdt_mps, float)
+
+
+def p_grade_slope_kw(mass_kg, grade, speed_mps):
+    """Grade power from the slope, P_grade = m·g·sin(atan(grade))·V / 1000, kW (FASTSim 2.1.5
+    ``SimDrive.set_power_calcs``, with V the step-average speed); grade dimensionless, V m/s."""
+    g = np.asarray(grade, float)
+    sin_t = g / np.sqrt(1.0 + g * g)  # sin(atan(grade))
+    return mass_kg * G_MPS2 * sin_t * np.asarray(speed_mps, float) / 1000.0
 
 
 def p_inertia_kw(mass_kg, gamma, accel_mps2, speed_mps):
     """Inertia power P_inertia = m·(1 + γ)·a·V / 1000, kW (Bozdech 2011, Eq. 12-13)."""
-    return mass_kg * (1.0 + np.asarray(gamma, float)) * np.asarray(accel_mps2, float) * np.asarray(
-        speed_mps, float) / 1000.0
+    return (mass_kg / 1000.0) * (1.0 + np.asarray(gamma, float)) * np.asarray(accel_mps2, float) * np.asarray(
+        speed_mps, float)
+
+
+def p_inertia_step_kw(mass_kg, gamma, speed_prev_mps, speed_mps, dt_s):
+    """Inertia power over a step from the kinetic-energy difference,
+    P_inertia = m·(1 + γ)·(v(t)² − v(t−1)²) / (2·dt) / 1000, kW (FASTSim 2.1.5); v m/s, dt s."""
+    v = np.asarray(speed_mps, float)
+    v0 = np.asarray(speed_prev_mps, float)
+    return mass_kg * (1.0 + np.asarray(gamma, float)) * (v * v - v0 * v0) / (2.0 * np.asarray(dt_s, float)) / 1000.0
 
 
 def p_drag_kw(rho_kg_m3, cd, area_m2, speed_mps):
     """Aerodynamic drag power P_drag = ρ/2·C_D·A_f·V³ / 1000, kW (Bozdech 2011, Eq. 15, still air)."""
     v = np.asarray(speed_mps, float)
-    return 0.5 * rho_kg_m3 * cd * area_m2 * v * v * v / 1000.0
+    return (0.5 * rho_kg_m3 * (cd * area_m2) / 1000.0) * v * v * v
 
 
 def p_drawbar_kw(force_n, speed_mps, angle_rad=0.0):
     """Drawbar power P_drawbar = F·cos(Θ)·V / 1000, kW (Bozdech 2011, Eq. 18): F the drawbar load
     (N) at the hitch, Θ the angle of that force to the vehicle's longitudinal axis (Sec. 3.8: "at
-    some angle to the longitudinal axis"; not the slope), V m/s."""
-    return np.asarray(force_n, float) * np.cos(np.asarray(angle_rad, float)) * np.asarray(
-        speed_mps, float) / 1000.0
+    some angle to the longitudinal axis"; not the slope), V m/s. No load (F = 0) is no power, also
+    where V is unknown."""
+    f = np.asarray(force_n, float)
+    cos_t = np.cos(np.asarray(angle_rad, float))
+    return np.where(f == 0, 0.0, f * cos_t * np.asarray(speed_mps, float) / 1000.0)
 
 
 def p_engine_kw(torque_nm, speed_rpm):
@@ -192,127 +123,6 @@ def p_accessory_kw(speed_rpm, accessory: Accessory):
 def p_drivewheel_kw(p_engine, p_accessory, efficiency):
     """Measured drive-wheel power (P_engine − P_accessory)·η_gear, kW (Bozdech 2011, Eq. 24-25)."""
     return (np.asarray(p_engine, float) - np.asarray(p_accessory, float)) * np.asarray(efficiency, float)
-
-
-# ----------------------------------------------------------------------------------------------
-# Motion resistance over a vehicle's wheels
-# ----------------------------------------------------------------------------------------------
-def motion_resistance_kn(vehicle: Vehicle, ci_kpa, turn_radius_m, model: str = "vti-fine",
-                         coarse=None, grade=None):
-    """Total motion resistance Σ R_i (kN) over all wheels, and a per-row flag bitmask.
-
-    ``model``: "vti-fine" (Eq. 2-4), "vti-fine-calibrated" (Dettwiller et al. 2018), "brixius"
-    (Brixius 1987), "crr" (m·g·Crr·cos Θ, FASTSim). Steered wheels use Nc_α with the Ackermann
-    angle of ``steer_angles_rad`` (VTI models only). Where ``coarse`` (bool array) is true and the
-    model is a VTI fine-grained one, Brixius is used instead and flagged "coarse-brixius": the VTI
-    coarse-grained (sand numeric) relation was not available to us in a form we could verify.
-    Per-wheel normal load W_i = m·g·load_share/wheels (static, no load transfer).
-    """
-    ci = np.asarray(ci_kpa, dtype=float)
-    n = ci.shape[0]
-    flags = np.zeros(n, dtype=np.int8)
-    if model == "crr":
-        if vehicle.crr is None:
-            from mobility.errors import InputError
-
-            raise InputError(None, f"vehicle {vehicle.id}: motion_resistance = \"crr\" needs 'crr' in the vehicle")
-        g = np.zeros(n) if grade is None else np.nan_to_num(np.asarray(grade, float), nan=0.0)
-        # cos(atan(g)) = 1/sqrt(1 + g²)
-        return (vehicle.mass_kg * G_MPS2 * vehicle.crr / 1000.0) / np.sqrt(1.0 + g * g), flags
-    if model not in MR_MODELS:
-        raise ValueError(f"unknown motion-resistance model {model!r}; one of {MR_MODELS}")
-    if model == "brixius":
-        return _mr_brixius(vehicle, ci)
-    total, flags = _mr_vti(vehicle, ci, turn_radius_m, model)
-    if coarse is not None:
-        coarse_m = np.asarray(coarse, dtype=bool)
-        if coarse_m.any():
-            r_b, f_b = _mr_brixius(vehicle, ci)
-            total = np.where(coarse_m, r_b, total)
-            flags = np.where(coarse_m, f_b | FLAG_COARSE, flags).astype(np.int8)
-    return total, flags
-
-
-def _axle_load_kn(vehicle: Vehicle, ax) -> float:
-    return vehicle.weight_n / 1000.0 * ax.load_share / ax.wheels
-
-
-def _mr_brixius(vehicle: Vehicle, ci: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = ci.shape[0]
-    flags = np.zeros(n, dtype=np.int8)
-    total = np.zeros(n)
-    for ax in vehicle.axles:
-        t = ax.tire
-        w = _axle_load_kn(vehicle, ax)
-        bn = ci * float(brixius_numeric(1.0, t.width_m, t.diameter_m, t.section_height_m, t.deflection_m, w))
-        low = bn < BN_MIN
-        if low.any():
-            flags |= np.where(low, FLAG_NC, 0).astype(np.int8)
-            bn = np.maximum(bn, BN_MIN)
-        total += ax.wheels * w * mr_ratio_brixius(bn)
-    return total, flags
-
-
-def _steered_axle_kn(nc, w, wheels, alpha_in, alpha_out, ratio_fn, flags):
-    """Σ R over one steered axle's wheels (kN) at the given inner/outer angles; updates flags."""
-    n_in = wheels // 2
-    total = 0.0
-    for alpha, cnt in ((alpha_in, n_in), (alpha_out, wheels - n_in)):
-        if cnt == 0:
-            continue
-        over = alpha > ALPHA_MAX_RAD
-        if over.any():
-            flags |= np.where(over, FLAG_STEER, 0).astype(np.int8)
-            alpha = np.minimum(alpha, ALPHA_MAX_RAD)
-        nca = steered_wheel_numeric_vti(nc, alpha)
-        low = nca < NC_MIN
-        if low.any():
-            flags |= np.where(low, FLAG_NC, 0).astype(np.int8)
-            nca = np.maximum(nca, NC_MIN)
-        total = total + (cnt * w) * ratio_fn(nca)
-    return total
-
-
-def _mr_vti(vehicle: Vehicle, ci: np.ndarray, turn_radius_m, model: str) -> tuple[np.ndarray, np.ndarray]:
-    """VTI motion resistance. Straight-line resistance first (a scalar when the CI is the same
-    every second), then the steered axles' extra resistance on the turning seconds only."""
-    n = ci.shape[0]
-    ratio_fn = mr_ratio_vti_fine if model == "vti-fine" else mr_ratio_vti_fine_calibrated
-    uniform = n > 0 and bool(ci.min() == ci.max())
-    ci_e = ci[:1] if uniform else ci
-    flags = np.zeros(ci_e.shape[0], dtype=np.int8)
-    total = np.zeros(ci_e.shape[0])
-    nc_axle = []
-    for ax in vehicle.axles:
-        t = ax.tire
-        w = _axle_load_kn(vehicle, ax)
-        nc = ci_e * float(wheel_numeric_vti(1.0, t.width_m, t.diameter_m, t.section_height_m,
-                                            t.deflection_m, w))
-        low = nc < NC_MIN
-        if low.any():
-            flags |= np.where(low, FLAG_NC, 0).astype(np.int8)
-            nc = np.maximum(nc, NC_MIN)
-        nc_axle.append((nc, w))
-        total += (ax.wheels * w) * ratio_fn(nc)
-    if uniform:
-        total = np.full(n, total[0])
-        flags = np.full(n, flags[0], dtype=np.int8)
-    r = np.asarray(turn_radius_m, dtype=float)
-    turning = np.flatnonzero(np.isfinite(r) & (r != 0)) if n else np.zeros(0, dtype=np.int64)
-    steered = [i for i, ax in enumerate(vehicle.axles) if ax.steered]
-    if turning.size and steered:
-        angles = steer_angles_rad(r[turning], vehicle)
-        f_t = np.zeros(turning.size, dtype=np.int8)
-        delta = np.zeros(turning.size)
-        for i in steered:
-            ax = vehicle.axles[i]
-            nc, w = nc_axle[i]
-            nc_t = nc if uniform else nc[turning]
-            r_turn = _steered_axle_kn(nc_t, w, ax.wheels, angles[i][0], angles[i][1], ratio_fn, f_t)
-            delta += r_turn - (ax.wheels * w) * ratio_fn(nc_t)
-        total[turning] += delta
-        flags[turning] |= f_t
-    return total, flags
 
 
 # ----------------------------------------------------------------------------------------------
@@ -403,91 +213,24 @@ def compute_power(frames: pl.DataFrame, cfg: MissionConfig, terrain: Terrain | N
     Terms are null where an input is missing. ``valid`` = gps_ok and every term finite and no
     invalidating flag ("nc-clamped"). ``p_drivewheel_kw`` is null (reason in ``meas_reason``) where
     CAN is missing, the clutch is not known engaged, or the brake is not known off.
+
+    The orchestration only: every term is one pure function above (the motion resistance one
+    model of ``mobility.resistance.MR_MODELS``, chosen by ``cfg.motion_resistance``).
     """
+    if cfg.step not in STEP_CONVENTIONS:
+        raise ValueError(f"unknown step convention {cfg.step!r}; one of {STEP_CONVENTIONS}")
     veh: Vehicle = cfg.vehicle
     n = frames.height
-    m = veh.mass_kg
-    v = _f64(frames, "speed_mps")
-    a = _f64(frames, "accel_mps2")
-    dhdt = _f64(frames, "dhdt_mps")
-    grade = _f64(frames, "grade")
-    radius = _f64(frames, "turn_radius_m", np.inf)
     gear = None
     if "gear" in frames.columns and frames.get_column("gear").null_count() < n:
         gear = frames.get_column("gear").cast(pl.Int64).fill_null(-999).to_numpy()
-
-    # cone index and soil per second
-    ci = np.full(n, float(cfg.ci_kpa))
-    coarse = np.full(n, cfg.soil == "coarse")
-    if terrain is not None and n:
-        lat = _f64(frames, "lat_deg")
-        lon = _f64(frames, "lon_deg")
-        t_ci, t_soil = terrain.lookup(lat, lon)
-        inside = np.isfinite(t_ci)
-        ci = np.where(inside, t_ci, ci)
-        coarse = np.where(inside, t_soil == "coarse", coarse)
-
-    # atmosphere
-    atm = cfg.atmosphere
-    rho = atm.air_density_kg_m3 if atm.air_density_kg_m3 is not None else float(
-        air_density_kg_m3(atm.pressure_kpa, atm.temperature_c))
-
-    # drawbar force per second
-    f_db = np.full(n, float(cfg.drawbar_n))
-    if "drawbar_n" in frames.columns:
-        col = _f64(frames, "drawbar_n")
-        f_db = np.where(np.isfinite(col), col, f_db)
-
+    ci, coarse = _cone_index_and_soil(frames, cfg, terrain)
     gamma = _gamma_per_row(veh, gear, n)
-    has_db = bool(f_db.any())
-    # Eq. 18: Θ is the hitch force's angle to the vehicle axis (mission.toml drawbar_angle_deg)
-    cos_t = math.cos(math.radians(getattr(cfg, "drawbar_angle_deg", 0.0)))
-
-    r_kn, flags = motion_resistance_kn(veh, ci, radius, cfg.motion_resistance, coarse, grade)
-    area_cd = veh.drag_coefficient * veh.frontal_area_m2
-    if cfg.step == "fastsim":
-        v_prev, dt = _prev_speed(frames, v, cfg.gap_split_s)
-        vbar = 0.5 * (v_prev + v)
-        p_mr = r_kn * vbar
-        sin_t = grade / np.sqrt(1.0 + grade * grade)  # sin(atan(grade))
-        p_grade = m * G_MPS2 * sin_t * vbar / 1000.0
-        p_inertia = m * (1.0 + gamma) * (v * v - v_prev * v_prev) / (2.0 * dt) / 1000.0
-        p_drag = 0.5 * rho * area_cd * vbar * vbar * vbar / 1000.0
-        p_db = np.where(f_db == 0, 0.0, f_db * cos_t * vbar / 1000.0) if has_db else np.zeros(n)
-    else:
-        p_mr = r_kn * v
-        p_grade = (m * G_MPS2 / 1000.0) * dhdt
-        p_inertia = (m / 1000.0) * (1.0 + gamma) * a * v
-        p_drag = (0.5 * rho * area_cd / 1000.0) * v * v * v
-        p_db = np.where(f_db == 0, 0.0, f_db * cos_t * v / 1000.0) if has_db else np.zeros(n)
-    p_mob = p_mr + p_grade + p_inertia + p_drag + p_db
-
-    # measured power (Eq. 22-25)
-    n_eng = _f64(frames, "engine_speed_rpm")
-    t_eng = _f64(frames, "engine_torque_nm")
-    p_eng = p_engine_kw(t_eng, n_eng)
-    p_acc = p_accessory_kw(n_eng, veh.accessory)
-    eta = _eff_per_row(veh, gear, n)
-    clutch, clutch_known = _bool3(frames, "clutch_engaged")
-    brake, brake_known = _bool3(frames, "brake_on")
-    can_ok = np.isfinite(p_eng)
-    # A mission whose CAN log has engine data but no clutch (or brake) signal at all, e.g. an
-    # automatic polled over OBD-II: the clutch is taken as engaged (the brake as off) and every
-    # such second says so in meas_reason, instead of losing all measured power.
-    clutch_assumed = bool(can_ok.any()) and not bool(clutch_known.any())
-    brake_assumed = bool(can_ok.any()) and not bool(brake_known.any())
-    if clutch_assumed:
-        clutch, clutch_known = np.ones(n, bool), np.ones(n, bool)
-    if brake_assumed:
-        brake, brake_known = np.zeros(n, bool), np.ones(n, bool)
-    ok = can_ok & clutch_known & clutch & brake_known & ~brake
-    p_dw = np.where(ok, (p_eng - p_acc) * eta, np.nan)
-    # first failing condition wins: no CAN, clutch unknown, clutch disengaged, brake unknown, brake on
-    reason_code = np.where(~can_ok, 1, np.where(~clutch_known, 2, np.where(~clutch, 3, np.where(
-        ~brake_known, 4, np.where(brake, 5, 0))))).astype(np.uint8)
-    if clutch_assumed or brake_assumed:
-        reason_code = np.where(reason_code == 0, 6 if clutch_assumed and not brake_assumed else
-                               7 if brake_assumed and not clutch_assumed else 8, reason_code).astype(np.uint8)
+    r_kn, flags = motion_resistance_kn(veh, ci, _f64(frames, "turn_radius_m", np.inf), cfg.motion_resistance,
+                                       coarse, _f64(frames, "grade"))
+    terms = _road_load_terms(frames, cfg, r_kn, gamma)
+    p_mob = terms["p_mr_kw"] + terms["p_grade_kw"] + terms["p_inertia_kw"] + terms["p_drag_kw"] + terms["p_drawbar_kw"]
+    p_eng, p_acc, p_dw, reason_code = _measured_power(frames, veh, gear)
 
     gps_ok, gps_known = _bool3(frames, "gps_ok")
     valid = gps_ok & gps_known & np.isfinite(p_mob)
@@ -497,11 +240,7 @@ def compute_power(frames: pl.DataFrame, cfg: MissionConfig, terrain: Terrain | N
     utc = frames.get_column("utc") if "utc" in frames.columns else pl.Series("utc", [None] * n, dtype=pl.Datetime("us"))
     out = pl.DataFrame([
         utc.alias("utc"),
-        _col("p_mr_kw", p_mr),
-        _col("p_grade_kw", p_grade),
-        _col("p_inertia_kw", p_inertia),
-        _col("p_drag_kw", p_drag),
-        _col("p_drawbar_kw", p_db),
+        *(_col(name, terms[name]) for name in ("p_mr_kw", "p_grade_kw", "p_inertia_kw", "p_drag_kw", "p_drawbar_kw")),
         _col("p_mobility_kw", p_mob),
         _col("p_engine_kw", p_eng),
         _col("p_drivewheel_kw", p_dw),
@@ -514,6 +253,94 @@ def compute_power(frames: pl.DataFrame, cfg: MissionConfig, terrain: Terrain | N
         _labels("meas_reason", reason_code, MEAS_REASONS),
     ])
     return conform(out, POWER_1HZ, "power_1hz")
+
+
+def _cone_index_and_soil(frames: pl.DataFrame, cfg: MissionConfig, terrain: Terrain | None):
+    """(CI kPa, coarse) per second: the terrain polygon under the second's position, else the
+    mission's ``ci_kpa`` / ``soil``."""
+    n = frames.height
+    ci = np.full(n, float(cfg.ci_kpa))
+    coarse = np.full(n, cfg.soil == "coarse")
+    if terrain is not None and n:
+        t_ci, t_soil = terrain.lookup(_f64(frames, "lat_deg"), _f64(frames, "lon_deg"))
+        inside = np.isfinite(t_ci)
+        ci = np.where(inside, t_ci, ci)
+        coarse = np.where(inside, t_soil == "coarse", coarse)
+    return ci, coarse
+
+
+def _air_density(atm: Atmosphere) -> float:
+    """ρ (kg/m³): given in mission.toml, else Eq. 16 from pressure and temperature."""
+    if atm.air_density_kg_m3 is not None:
+        return atm.air_density_kg_m3
+    return float(air_density_kg_m3(atm.pressure_kpa, atm.temperature_c))
+
+
+def _drawbar_force_n(frames: pl.DataFrame, cfg: MissionConfig) -> np.ndarray:
+    """Drawbar load (N) per second: the frames' ``drawbar_n`` where not null, else ``cfg.drawbar_n``."""
+    f_db = np.full(frames.height, float(cfg.drawbar_n))
+    if "drawbar_n" in frames.columns:
+        col = _f64(frames, "drawbar_n")
+        f_db = np.where(np.isfinite(col), col, f_db)
+    return f_db
+
+
+def _road_load_terms(frames: pl.DataFrame, cfg: MissionConfig, r_kn: np.ndarray,
+                     gamma: np.ndarray) -> dict[str, np.ndarray]:
+    """The five terms of P_mobility (kW) under the mission's step convention (module docstring)."""
+    veh = cfg.vehicle
+    m = veh.mass_kg
+    v = _f64(frames, "speed_mps")
+    if cfg.step == "fastsim":  # the step t-1 -> t at its average speed, inertia from the KE change
+        v_prev, dt = _prev_speed(frames, v, cfg.gap_split_s)
+        v_term = 0.5 * (v_prev + v)
+        p_grade = p_grade_slope_kw(m, _f64(frames, "grade"), v_term)
+        p_inertia = p_inertia_step_kw(m, gamma, v_prev, v, dt)
+    else:  # thesis: every term at second t
+        v_term = v
+        p_grade = p_grade_kw(m, _f64(frames, "dhdt_mps"))
+        p_inertia = p_inertia_kw(m, gamma, _f64(frames, "accel_mps2"), v)
+    return {
+        "p_mr_kw": p_mr_kw(r_kn, v_term),
+        "p_grade_kw": p_grade,
+        "p_inertia_kw": p_inertia,
+        "p_drag_kw": p_drag_kw(_air_density(cfg.atmosphere), veh.drag_coefficient, veh.frontal_area_m2, v_term),
+        # Eq. 18: Θ is the hitch force's angle to the vehicle axis (mission.toml drawbar_angle_deg)
+        "p_drawbar_kw": p_drawbar_kw(_drawbar_force_n(frames, cfg), v_term, math.radians(cfg.drawbar_angle_deg)),
+    }
+
+
+def _measured_power(frames: pl.DataFrame, veh: Vehicle, gear: np.ndarray | None):
+    """(P_engine, P_accessory, P_drivewheel, reason code) per second from CAN (Eq. 22-25).
+
+    P_drivewheel is NaN where CAN is missing, the clutch is not known engaged or the brake not known
+    off; the reason code indexes ``MEAS_REASONS``. A mission whose CAN log has engine data but no
+    clutch (or brake) signal at all, e.g. an automatic polled over OBD-II: the clutch is taken as
+    engaged (the brake as off) and every such second says so, instead of losing all measured power.
+    """
+    n = frames.height
+    n_eng = _f64(frames, "engine_speed_rpm")
+    p_eng = p_engine_kw(_f64(frames, "engine_torque_nm"), n_eng)
+    p_acc = p_accessory_kw(n_eng, veh.accessory)
+    eta = _eff_per_row(veh, gear, n)
+    clutch, clutch_known = _bool3(frames, "clutch_engaged")
+    brake, brake_known = _bool3(frames, "brake_on")
+    can_ok = np.isfinite(p_eng)
+    clutch_assumed = bool(can_ok.any()) and not bool(clutch_known.any())
+    brake_assumed = bool(can_ok.any()) and not bool(brake_known.any())
+    if clutch_assumed:
+        clutch, clutch_known = np.ones(n, bool), np.ones(n, bool)
+    if brake_assumed:
+        brake, brake_known = np.zeros(n, bool), np.ones(n, bool)
+    ok = can_ok & clutch_known & clutch & brake_known & ~brake
+    p_dw = np.where(ok, p_drivewheel_kw(p_eng, p_acc, eta), np.nan)
+    # first failing condition wins: no CAN, clutch unknown, clutch disengaged, brake unknown, brake on
+    reason_code = np.where(~can_ok, 1, np.where(~clutch_known, 2, np.where(~clutch, 3, np.where(
+        ~brake_known, 4, np.where(brake, 5, 0))))).astype(np.uint8)
+    if clutch_assumed or brake_assumed:
+        reason_code = np.where(reason_code == 0, 6 if clutch_assumed and not brake_assumed else
+                               7 if brake_assumed and not clutch_assumed else 8, reason_code).astype(np.uint8)
+    return p_eng, p_acc, p_dw, reason_code
 
 
 SOIL_LABELS = ["fine", "coarse"]

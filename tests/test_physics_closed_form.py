@@ -11,6 +11,7 @@ import pytest
 from test_physics_frames import make_frames
 
 from mobility import physics as ph
+from mobility import resistance as res
 from mobility.config import parse_mission
 from mobility.errors import InputError
 from mobility.schemas import POWER_1HZ
@@ -107,7 +108,7 @@ def test_gamma_from_wheel_inertia_when_gear_unknown():
 
 def test_ackermann_steer_angles():
     r = np.array([5.0, 20.0, np.inf, np.nan])
-    ang = ph.steer_angles_rad(r, EQX)
+    ang = res.steer_angles_rad(r, EQX)
     assert list(ang) == [0]  # the front axle steers
     ai, ao = ang[0]
     wb, half = 2.858, 1.58 / 2
@@ -125,11 +126,11 @@ def test_circle_of_5m_raises_mr_by_steered_wheel_numerics():
     # by hand: rear tires as straight; front tires Nc_α = Nc(1 − 2.26 α^1.5) (Eq. 3), inner angle
     # atan(2.858/4.21) = 0.597 rad > 0.5 rad: clamped at ALPHA_MAX_RAD and flagged
     w = M * G_MPS2 / 1000 / 4
-    nc = ph.wheel_numeric_vti(4137, 0.225, 0.71, 0.125, 0.017, w)
-    a_in = min(math.atan(2.858 / (r - 0.79)), ph.ALPHA_MAX_RAD)
+    nc = res.wheel_numeric_vti(4137, 0.225, 0.71, 0.125, 0.017, w)
+    a_in = min(math.atan(2.858 / (r - 0.79)), res.ALPHA_MAX_RAD)
     a_out = math.atan(2.858 / (r + 0.79))
-    expect = w * v * (2 * ph.mr_ratio_vti_fine(nc) + ph.mr_ratio_vti_fine(nc * (1 - 2.26 * a_in**1.5))
-                      + ph.mr_ratio_vti_fine(nc * (1 - 2.26 * a_out**1.5)))
+    expect = w * v * (2 * res.mr_ratio_vti_fine(nc) + res.mr_ratio_vti_fine(nc * (1 - 2.26 * a_in**1.5))
+                      + res.mr_ratio_vti_fine(nc * (1 - 2.26 * a_out**1.5)))
     np.testing.assert_allclose(turn["p_mr_kw"], expect, rtol=1e-12)
     assert (turn["p_mr_kw"] > 1.5 * straight["p_mr_kw"]).all()
     assert (turn["mr_flag"] == "steer-clamped").all()
@@ -144,7 +145,7 @@ def test_soft_soil_clamps_nc_and_flags_invalid():
     assert (out["mr_flag"] == "nc-clamped").all()
     assert not out["valid"].any()
     w = M * G_MPS2 / 1000 / 4
-    assert out["p_mr_kw"][0] == pytest.approx(4 * w * 3.0 * ph.mr_ratio_vti_fine(ph.NC_MIN))
+    assert out["p_mr_kw"][0] == pytest.approx(4 * w * 3.0 * res.mr_ratio_vti_fine(res.NC_MIN))
     assert np.isfinite(out["p_mr_kw"].to_numpy()).all()
 
 
@@ -152,7 +153,7 @@ def test_alternative_motion_resistance_models():
     v = 10.0
     f = make_frames(np.full(3, v))
     w = M * G_MPS2 / 1000 / 4
-    nc = ph.wheel_numeric_vti(1500, 0.225, 0.71, 0.125, 0.017, w)
+    nc = res.wheel_numeric_vti(1500, 0.225, 0.71, 0.125, 0.017, w)
     cal = ph.compute_power(f, cfg(ci_kpa=1500, motion_resistance="vti-fine-calibrated"))
     assert cal["p_mr_kw"][0] == pytest.approx(4 * w * v * (5.07 / nc**1.71 + 0.011))  # Dettwiller 2018
     bn = (1500 * 0.225 * 0.71 / w) * (1 + 5 * 0.017 / 0.125) / (1 + 3 * 0.225 / 0.71)

@@ -7,6 +7,7 @@ import pytest
 from test_physics_frames import make_frames
 
 from mobility import physics as ph
+from mobility import resistance as res
 from mobility.config import parse_mission
 from mobility.vehicles import G_MPS2, load_vehicle
 
@@ -15,12 +16,12 @@ W_TIRE_KN = 5.22  # Table 4
 
 
 def test_wheel_numeric_and_mr_ratio():
-    nc = ph.wheel_numeric_vti(4137, 0.225, 0.71, 0.125, 0.017, W_TIRE_KN)
+    nc = res.wheel_numeric_vti(4137, 0.225, 0.71, 0.125, 0.017, W_TIRE_KN)
     # Bozdech 2011, Sec. 4.3.1 prints Nc = 127.7; the printed inputs give 128.24 (MODEL.md: "≈ 128"),
     # and it is 128.24 that reproduces the thesis' MR/W = 0.00773 (127.7 would give 0.00774).
     assert nc == pytest.approx(128.24, abs=0.01)
     assert nc == pytest.approx(127.7, abs=0.6)
-    ratio = ph.mr_ratio_vti_fine(nc)
+    ratio = res.mr_ratio_vti_fine(nc)
     # Bozdech 2011, Sec. 4.3.1 / 4.3.7: MR/W = 0.00773 (unrounded 0.007736)
     assert ratio == pytest.approx(0.00773, abs=1e-5)
     assert W_TIRE_KN * ratio == pytest.approx(0.040, abs=5e-4)  # R per tire 0.040 kN

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from mobility import physics as ph
+from mobility import resistance as res
 from mobility.vehicles import G_MPS2, list_vehicles, load_catalog, load_vehicle
 
 
@@ -33,7 +33,7 @@ def test_stryker_geometry_consistent_with_published_turning_circle():
     at that radius the first axle's inner wheel must be at a real steering lock (25-40°), and the
     second steered axle must steer less than the first (it is nearer the turn centre)."""
     v = load_vehicle("stryker-icv")
-    ang = ph.steer_angles_rad(15.8 / 2 - 2.40 / 2, v)  # outer-wheel path radius -> centre line
+    ang = res.steer_angles_rad(15.8 / 2 - 2.40 / 2, v)  # outer-wheel path radius -> centre line
     assert math.radians(25) < float(ang[0][0]) < math.radians(40)
     assert float(ang[1][0]) < float(ang[0][0]) and float(ang[0][1]) < float(ang[0][0])
 
@@ -42,11 +42,11 @@ def test_stryker_on_paved_and_off_road_ci():
     v = load_vehicle("stryker-icv")
     w = v.mass_kg * G_MPS2 / 1000 / 8
     t = v.axles[0].tire
-    nc_road = ph.wheel_numeric_vti(4137, t.width_m, t.diameter_m, t.section_height_m, t.deflection_m, w)
-    nc_pta = ph.wheel_numeric_vti(1536, t.width_m, t.diameter_m, t.section_height_m, t.deflection_m, w)
-    assert ph.NC_MIN < nc_pta < nc_road
+    nc_road = res.wheel_numeric_vti(4137, t.width_m, t.diameter_m, t.section_height_m, t.deflection_m, w)
+    nc_pta = res.wheel_numeric_vti(1536, t.width_m, t.diameter_m, t.section_height_m, t.deflection_m, w)
+    assert res.NC_MIN < nc_pta < nc_road
     # MR/W on pavement within Bosch's truck-tire range 0.006-0.01 (Bozdech 2011, Table 1)
-    assert 0.006 <= ph.mr_ratio_vti_fine(nc_road) <= 0.01
+    assert 0.006 <= res.mr_ratio_vti_fine(nc_road) <= 0.01
 
 
 def test_generic_vehicles_plausible():
@@ -59,7 +59,7 @@ def test_generic_vehicles_plausible():
     assert truck.axles[1].tire.diameter_m == pytest.approx(22.5 * 0.0254 + 2 * 0.75 * 0.295, abs=1e-3)
     # VTI on pavement lands near the coefficient the sources give
     for v in (car, truck):
-        r, _ = ph.motion_resistance_kn(v, [4137.0], [math.inf])
+        r, _ = res.motion_resistance_kn(v, [4137.0], [math.inf])
         assert 0.005 < r[0] / (v.weight_n / 1000) < 0.02
 
 

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mobility import physics as P
+from mobility import resistance as res
 from mobility.simulate.profiles import Cruise, Cycle, Hold, Ramp
 from mobility.simulate.route import Route
 from mobility.vehicles import Gear, Vehicle
@@ -129,10 +130,10 @@ def drivetrain_for(vehicle: Vehicle) -> Drivetrain:
 def wheel_geometry(vehicle: Vehicle, turn_radius_m: np.ndarray, antenna_x_m: float | None = None):
     """Per wheel (axle index, side) the speed ratio v_wheel/v_antenna and steer angle (rad), given the
     signed path radius of the GPS antenna (+ left, inf straight). The antenna sits on the turn-centre
-    line (``mobility.physics.turn_centre_x_m``) unless ``antenna_x_m`` (from the front axle) is given."""
+    line (``mobility.resistance.turn_centre_x_m``) unless ``antenna_x_m`` (from the front axle) is given."""
     R = np.asarray(turn_radius_m, float)
     straight = ~np.isfinite(R)
-    xc = P.turn_centre_x_m(vehicle)
+    xc = res.turn_centre_x_m(vehicle)
     xa = 0.0 if antenna_x_m is None else antenna_x_m - xc
     Ra = np.where(straight, 1e9, np.abs(R))
     Rtc = np.sqrt(np.maximum(Ra ** 2 - xa ** 2, 1e-6))
@@ -169,12 +170,12 @@ def mr_force_n(vehicle: Vehicle, ci_kpa: np.ndarray, coarse: np.ndarray, turn_ra
             continue
         n_side = ax.wheels / 2 if ax.wheels > 1 else 1
         w = w_kn_total * ax.load_share / ax.wheels
-        nc = P.wheel_numeric_vti(ci, t.width_m, t.diameter_m, t.section_height_m, t.deflection_m, w)
-        a = np.minimum(alpha, P.ALPHA_MAX_RAD)
-        nca = P.steered_wheel_numeric_vti(nc, a) if ax.steered else nc
-        ratio_fine = P.mr_ratio_vti_fine(np.maximum(nca, P.NC_MIN))
-        bn = P.brixius_numeric(ci, t.width_m, t.diameter_m, t.section_height_m, t.deflection_m, w)
-        ratio_coarse = P.mr_ratio_brixius(np.maximum(bn, P.BN_MIN))
+        nc = res.wheel_numeric_vti(ci, t.width_m, t.diameter_m, t.section_height_m, t.deflection_m, w)
+        a = np.minimum(alpha, res.ALPHA_MAX_RAD)
+        nca = res.steered_wheel_numeric_vti(nc, a) if ax.steered else nc
+        ratio_fine = res.mr_ratio_vti_fine(np.maximum(nca, res.NC_MIN))
+        bn = res.brixius_numeric(ci, t.width_m, t.diameter_m, t.section_height_m, t.deflection_m, w)
+        ratio_coarse = res.mr_ratio_brixius(np.maximum(bn, res.BN_MIN))
         r_kn = w * np.where(coarse, ratio_coarse, ratio_fine)
         total += n_side * r_kn * 1000 * ratio
     return total

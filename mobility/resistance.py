@@ -1,0 +1,294 @@
+"""Motion resistance (soil/tire models): Σ R_i over a vehicle's wheels, in kN, per second.
+
+Every model is one function ``(vehicle, ci_kpa, turn_radius_m, coarse, grade) -> (r_kn, flags)``
+over numpy arrays (``r_kn``: total motion resistance of all wheels, kN; ``flags``: int8 bitmask of
+``FLAG_*`` per row) and one line in :data:`MR_MODELS`, the single registry that
+``mobility.physics.compute_power`` dispatches on and ``mobility.config`` validates
+``mission.toml``'s ``motion_resistance`` against. To add a soil model: write its pure ratio
+function(s) (equation, units, source in the docstring), a model function with the signature above,
+and one ``MotionResistanceModel`` line in ``MR_MODELS``.
+
+Models (``MR_MODELS``):
+
+* ``"vti-fine"``: VTI fine-grained wheel numeric and MR/W (Bozdech 2011, Eq. 2-4; Jones et al.
+  2007), steered wheels with Nc_α at their Ackermann angle (Eq. 3).
+* ``"vti-fine-calibrated"``: the same with the Bayesian-recalibrated MR/W of Dettwiller et al. 2018.
+* ``"brixius"``: Brixius (1987) mobility number and MR/W.
+* ``"crr"``: constant rolling-resistance coefficient, m·g·Crr·cos(atan(grade)) (FASTSim).
+
+Seconds on coarse-grained soil (``coarse`` true) use Brixius under the VTI models, flagged
+"coarse-brixius": the VTI coarse-grained (sand numeric) relation was not available to us in a form
+we could verify. Per-wheel normal load W_i = m·g·load_share/wheels (static, no load transfer).
+Units: CI kPa, lengths m, loads and resistances kN, angles rad.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from mobility.errors import InputError
+from mobility.vehicles import G_MPS2, Vehicle
+
+# Validity limits (clamped and flagged, never silently extrapolated).
+# VTI fine-grained MR/W = 12/Nc² + 0.007 diverges as Nc -> 0. Below NC_MIN = 5 it predicts
+# MR/W > 0.49, i.e. a wheel close to immobilisation, far outside the on-road/off-road range the
+# relation was fitted to; Nc is clamped there and the second flagged "nc-clamped" (valid = False).
+NC_MIN = 5.0
+# Brixius MR/W = 1/Bn + 0.04: same idea, clamped at Bn = 5 (MR/W = 0.24).
+BN_MIN = 5.0
+# Steered-wheel numeric Nc_α = Nc·(1 − 2.26·α^1.5) (Eq. 3) reaches zero at α = 0.581 rad. The steer
+# angle is clamped at 0.5 rad (28.6°, factor 0.20) and the second flagged "steer-clamped" (still
+# valid): with the Equinox, inner front wheel on a 5 m circle gets α = 0.60 rad by Ackermann.
+ALPHA_MAX_RAD = 0.5
+
+FLAG_STEER = 1
+FLAG_NC = 2
+FLAG_COARSE = 4
+FLAG_NAMES = {FLAG_STEER: "steer-clamped", FLAG_NC: "nc-clamped", FLAG_COARSE: "coarse-brixius"}
+INVALID_FLAGS = FLAG_NC
+
+
+# ----------------------------------------------------------------------------------------------
+# Pure functions, one per equation
+# ----------------------------------------------------------------------------------------------
+def wheel_numeric_vti(ci_kpa, width_m, diameter_m, section_height_m, deflection_m, load_kn):
+    """VTI fine-grained wheel numeric, dimensionless (Bozdech 2011, Eq. 2; Jones et al. 2007):
+    Nc = CI·b·d / (W·(1 − δ/h)^1.5·(1 + b/d)^0.75), CI kPa, b, d, h, δ m, W kN (per tire)."""
+    return (np.asarray(ci_kpa, float) * width_m * diameter_m) / (
+        np.asarray(load_kn, float) * (1.0 - deflection_m / section_height_m) ** 1.5
+        * (1.0 + width_m / diameter_m) ** 0.75)
+
+
+def steered_wheel_numeric_vti(nc, alpha_rad):
+    """Steered-wheel numeric Nc_α = Nc·(1 − 2.26·α^1.5), α in rad (Bozdech 2011, Eq. 3). Not clamped
+    here: the VTI models clamp α at ``ALPHA_MAX_RAD`` first."""
+    a = np.abs(np.asarray(alpha_rad, float))
+    return np.asarray(nc, float) * (1.0 - 2.26 * a * np.sqrt(a))
+
+
+def mr_ratio_vti_fine(nc):
+    """VTI fine-grained motion-resistance ratio MR/W = 12/Nc² + 0.007 (Bozdech 2011, Eq. 4)."""
+    nc = np.asarray(nc, float)
+    return 12.0 / (nc * nc) + 0.007
+
+
+def mr_ratio_vti_fine_calibrated(nc):
+    """Bayesian-recalibrated VTI fine-grained MR/W = 5.07/Nc^1.71 + 0.011 (Dettwiller, Vahedifard,
+    Priddy et al. 2018, J. Terramechanics 77)."""
+    return 5.07 / np.asarray(nc, float) ** 1.71 + 0.011
+
+
+def brixius_numeric(ci_kpa, width_m, diameter_m, section_height_m, deflection_m, load_kn):
+    """Brixius (1987) mobility number Bn = (CI·b·d/W)·(1 + 5δ/h)/(1 + 3b/d), dimensionless."""
+    return (np.asarray(ci_kpa, float) * width_m * diameter_m / np.asarray(load_kn, float)) * (
+        (1.0 + 5.0 * deflection_m / section_height_m) / (1.0 + 3.0 * width_m / diameter_m))
+
+
+def mr_ratio_brixius(bn):
+    """Brixius (1987) motion-resistance ratio MR/W = 1/Bn + 0.04 (the 1987 ASAE paper's form
+    without the slip term, as in MODEL.md)."""
+    return 1.0 / np.asarray(bn, float) + 0.04
+
+
+def rolling_resistance_crr_kn(mass_kg, crr, grade=0.0):
+    """Rolling resistance with a constant coefficient, FASTSim's convention:
+    R = m·g·Crr·cos(atan(grade)) / 1000, kN (cos(atan(g)) = 1/sqrt(1 + g²)); grade dimensionless."""
+    g = np.asarray(grade, float)
+    return (mass_kg * G_MPS2 * crr / 1000.0) / np.sqrt(1.0 + g * g)
+
+
+def turn_centre_x_m(vehicle: Vehicle) -> float:
+    """Longitudinal position of the turn-centre line (m from the front axle): the mean position of
+    the non-steered axles (rear axle of a car; the middle of a truck's rear tandem), or of all axles
+    if every axle steers."""
+    xs = [a.x_m for a in vehicle.axles if not a.steered] or [a.x_m for a in vehicle.axles]
+    return float(np.mean(xs))
+
+
+def steer_angles_rad(turn_radius_m, vehicle: Vehicle):
+    """Ackermann steer angles of every steered axle, inner and outer wheel, in rad.
+
+    α = atan(x_axle / (R ∓ track/2)) (MODEL.md, Bozdech 2011 Sec. 3.4.1 "from the GPS data"), with
+    x_axle the distance of the steered axle from the turn-centre line (``turn_centre_x_m``) and R
+    the turning radius of the vehicle's reference point on that line (|R|, sign = turn direction
+    ignored). Straight driving (R null, NaN, ±inf or 0) gives α = 0. Where R ≤ track/2 the inner
+    angle is π/2 (the geometry has no solution; the VTI models clamp and flag it).
+
+    Returns ``{axle_index: (alpha_inner, alpha_outer)}`` (arrays shaped like ``turn_radius_m``),
+    for steered axles only. Not clamped.
+    """
+    r = np.abs(np.asarray(turn_radius_m, dtype=float))
+    straight = ~np.isfinite(r) | (r == 0)
+    xc = turn_centre_x_m(vehicle)
+    out = {}
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for i, ax in enumerate(vehicle.axles):
+            if not ax.steered:
+                continue
+            x = abs(ax.x_m - xc)
+            half = ax.track_m / 2.0
+            ri = r - half
+            ai = np.where(ri > 0, np.arctan(x / ri), np.pi / 2)
+            ao = np.arctan(x / (r + half))
+            ai = np.where(straight, 0.0, ai)
+            ao = np.where(straight, 0.0, ao)
+            out[i] = (ai, ao)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# The models: Σ R over a vehicle's wheels
+# ----------------------------------------------------------------------------------------------
+def mr_vti_fine_kn(vehicle: Vehicle, ci_kpa, turn_radius_m, coarse=None, grade=None):
+    """VTI fine-grained motion resistance (Bozdech 2011, Eq. 2-4), kN, and flags; Brixius where
+    ``coarse`` (flagged "coarse-brixius"). ``grade`` is not used."""
+    return _vti_or_coarse(vehicle, ci_kpa, turn_radius_m, coarse, mr_ratio_vti_fine)
+
+
+def mr_vti_fine_calibrated_kn(vehicle: Vehicle, ci_kpa, turn_radius_m, coarse=None, grade=None):
+    """VTI fine-grained wheel numeric with the recalibrated MR/W of Dettwiller et al. 2018, kN, and
+    flags; Brixius where ``coarse`` (flagged "coarse-brixius"). ``grade`` is not used."""
+    return _vti_or_coarse(vehicle, ci_kpa, turn_radius_m, coarse, mr_ratio_vti_fine_calibrated)
+
+
+def mr_brixius_kn(vehicle: Vehicle, ci_kpa, turn_radius_m=None, coarse=None, grade=None):
+    """Brixius (1987) on every wheel, kN, and flags (no steering term; ``coarse`` and ``grade`` not
+    used: Brixius is the coarse-soil model already)."""
+    return _mr_brixius(vehicle, np.asarray(ci_kpa, dtype=float))
+
+
+def mr_crr_kn(vehicle: Vehicle, ci_kpa, turn_radius_m=None, coarse=None, grade=None):
+    """m·g·Crr·cos(atan(grade)) with the vehicle's ``crr`` (FASTSim), kN, and flags (none); a null
+    grade counts as flat. The cone index, soil and turns are not used."""
+    n = np.asarray(ci_kpa, dtype=float).shape[0]
+    if vehicle.crr is None:
+        raise InputError(None, f"vehicle {vehicle.id}: motion_resistance = \"crr\" needs 'crr' in the vehicle")
+    g = np.zeros(n) if grade is None else np.nan_to_num(np.asarray(grade, float), nan=0.0)
+    return rolling_resistance_crr_kn(vehicle.mass_kg, vehicle.crr, g), np.zeros(n, dtype=np.int8)
+
+
+@dataclass(frozen=True)
+class MotionResistanceModel:
+    """One entry of :data:`MR_MODELS`: ``resistance_kn(vehicle, ci_kpa, turn_radius_m, coarse,
+    grade) -> (r_kn, flags)`` and a one-line description with its source."""
+
+    name: str
+    resistance_kn: Callable[..., tuple[np.ndarray, np.ndarray]]
+    description: str
+
+
+MR_MODELS: dict[str, MotionResistanceModel] = {m.name: m for m in (
+    MotionResistanceModel("vti-fine", mr_vti_fine_kn,
+                          "VTI fine-grained MR/W = 12/Nc² + 0.007, steered wheels Nc_α (Bozdech 2011, Eq. 2-4)"),
+    MotionResistanceModel("vti-fine-calibrated", mr_vti_fine_calibrated_kn,
+                          "VTI fine-grained, recalibrated MR/W = 5.07/Nc^1.71 + 0.011 (Dettwiller et al. 2018)"),
+    MotionResistanceModel("brixius", mr_brixius_kn, "Brixius MR/W = 1/Bn + 0.04 (Brixius 1987)"),
+    MotionResistanceModel("crr", mr_crr_kn, "constant coefficient m·g·Crr·cos(atan(grade)) (FASTSim)"),
+)}
+
+
+def motion_resistance_kn(vehicle: Vehicle, ci_kpa, turn_radius_m, model: str = "vti-fine",
+                         coarse=None, grade=None):
+    """Total motion resistance Σ R_i (kN) over all wheels, and a per-row flag bitmask, by the model
+    named ``model`` in :data:`MR_MODELS` (an unknown name is a ``ValueError``)."""
+    entry = MR_MODELS.get(model)
+    if entry is None:
+        raise ValueError(f"unknown motion-resistance model {model!r}; one of {tuple(MR_MODELS)}")
+    return entry.resistance_kn(vehicle, ci_kpa, turn_radius_m, coarse, grade)
+
+
+def _axle_load_kn(vehicle: Vehicle, ax) -> float:
+    return vehicle.weight_n / 1000.0 * ax.load_share / ax.wheels
+
+
+def _vti_or_coarse(vehicle: Vehicle, ci_kpa, turn_radius_m, coarse, ratio_fn):
+    """A VTI model on fine soil, Brixius (flagged "coarse-brixius") where ``coarse``."""
+    ci = np.asarray(ci_kpa, dtype=float)
+    total, flags = _mr_vti(vehicle, ci, turn_radius_m, ratio_fn)
+    if coarse is not None:
+        coarse_m = np.asarray(coarse, dtype=bool)
+        if coarse_m.any():
+            r_b, f_b = _mr_brixius(vehicle, ci)
+            total = np.where(coarse_m, r_b, total)
+            flags = np.where(coarse_m, f_b | FLAG_COARSE, flags).astype(np.int8)
+    return total, flags
+
+
+def _mr_brixius(vehicle: Vehicle, ci: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = ci.shape[0]
+    flags = np.zeros(n, dtype=np.int8)
+    total = np.zeros(n)
+    for ax in vehicle.axles:
+        t = ax.tire
+        w = _axle_load_kn(vehicle, ax)
+        bn = ci * float(brixius_numeric(1.0, t.width_m, t.diameter_m, t.section_height_m, t.deflection_m, w))
+        low = bn < BN_MIN
+        if low.any():
+            flags |= np.where(low, FLAG_NC, 0).astype(np.int8)
+            bn = np.maximum(bn, BN_MIN)
+        total += ax.wheels * w * mr_ratio_brixius(bn)
+    return total, flags
+
+
+def _steered_axle_kn(nc, w, wheels, alpha_in, alpha_out, ratio_fn, flags):
+    """Σ R over one steered axle's wheels (kN) at the given inner/outer angles; updates flags."""
+    n_in = wheels // 2
+    total = 0.0
+    for alpha, cnt in ((alpha_in, n_in), (alpha_out, wheels - n_in)):
+        if cnt == 0:
+            continue
+        over = alpha > ALPHA_MAX_RAD
+        if over.any():
+            flags |= np.where(over, FLAG_STEER, 0).astype(np.int8)
+            alpha = np.minimum(alpha, ALPHA_MAX_RAD)
+        nca = steered_wheel_numeric_vti(nc, alpha)
+        low = nca < NC_MIN
+        if low.any():
+            flags |= np.where(low, FLAG_NC, 0).astype(np.int8)
+            nca = np.maximum(nca, NC_MIN)
+        total = total + (cnt * w) * ratio_fn(nca)
+    return total
+
+
+def _mr_vti(vehicle: Vehicle, ci: np.ndarray, turn_radius_m, ratio_fn) -> tuple[np.ndarray, np.ndarray]:
+    """VTI motion resistance with the MR/W relation ``ratio_fn``. Straight-line resistance first (a
+    scalar when the CI is the same every second), then the steered axles' extra resistance on the
+    turning seconds only."""
+    n = ci.shape[0]
+    uniform = n > 0 and bool(ci.min() == ci.max())
+    ci_e = ci[:1] if uniform else ci
+    flags = np.zeros(ci_e.shape[0], dtype=np.int8)
+    total = np.zeros(ci_e.shape[0])
+    nc_axle = []
+    for ax in vehicle.axles:
+        t = ax.tire
+        w = _axle_load_kn(vehicle, ax)
+        nc = ci_e * float(wheel_numeric_vti(1.0, t.width_m, t.diameter_m, t.section_height_m,
+                                            t.deflection_m, w))
+        low = nc < NC_MIN
+        if low.any():
+            flags |= np.where(low, FLAG_NC, 0).astype(np.int8)
+            nc = np.maximum(nc, NC_MIN)
+        nc_axle.append((nc, w))
+        total += (ax.wheels * w) * ratio_fn(nc)
+    if uniform:
+        total = np.full(n, total[0])
+        flags = np.full(n, flags[0], dtype=np.int8)
+    r = np.asarray(turn_radius_m, dtype=float)
+    turning = np.flatnonzero(np.isfinite(r) & (r != 0)) if n else np.zeros(0, dtype=np.int64)
+    steered = [i for i, ax in enumerate(vehicle.axles) if ax.steered]
+    if turning.size and steered:
+        angles = steer_angles_rad(r[turning], vehicle)
+        f_t = np.zeros(turning.size, dtype=np.int8)
+        delta = np.zeros(turning.size)
+        for i in steered:
+            ax = vehicle.axles[i]
+            nc, w = nc_axle[i]
+            nc_t = nc if uniform else nc[turning]
+            r_turn = _steered_axle_kn(nc_t, w, ax.wheels, angles[i][0], angles[i][1], ratio_fn, f_t)
+            delta += r_turn - (ax.wheels * w) * ratio_fn(nc_t)
+        total[turning] += delta
+        flags[turning] |= f_t
+    return total, flags
