@@ -101,10 +101,12 @@ def exceedance(power: pl.DataFrame, frames: pl.DataFrame | None, *, step_kw: flo
                gps_ok_only: bool = False) -> pl.DataFrame:
     """"Percent of time power greater than" (Fig. 55, 60–63): EXCEEDANCE (p_kw, share_greater).
 
-    Levels are the multiples of ``step_kw`` from ⌊min P⌋ to ⌈max P⌉, always including 0;
+    Levels are the multiples k·``step_kw`` from the largest one strictly below min P (or 0 if that
+    is lower) to the smallest one at or above max P (or 0 if that is higher); 0 is always a level.
     share_greater(p) = share of the counted seconds with P > p (strict), so it is non-increasing
-    in p, 1 below the minimum, 0 at the top level, and at p = 0 equals the share of positive
-    seconds. Same seconds as :func:`duty_cycle`. No counted second → empty frame.
+    in p, exactly 1 at the first level (every second is above it, ties at the minimum included),
+    exactly 0 at the last level, and at p = 0 equals the share of positive seconds. Same seconds
+    as :func:`duty_cycle`. No counted second → empty frame.
     """
     if not step_kw > 0:
         raise ValueError(f"step_kw must be > 0, got {step_kw}")
@@ -112,8 +114,13 @@ def exceedance(power: pl.DataFrame, frames: pl.DataFrame | None, *, step_kw: flo
     p, w = sel[column].to_numpy(), sel["w_s"].to_numpy()
     if p.size == 0:
         return empty(EXCEEDANCE)
-    lo = min(math.floor(p[0] / step_kw), 0)
-    hi = max(math.ceil(p[-1] / step_kw), 0)
+    lo = math.floor(p[0] / step_kw)
+    while lo * step_kw >= p[0]:  # strictly below the minimum (a minimum on a level, or rounding)
+        lo -= 1
+    hi = math.ceil(p[-1] / step_kw)
+    while hi * step_kw < p[-1]:  # at or above the maximum, whatever the rounding of p / step
+        hi += 1
+    lo, hi = min(lo, 0), max(hi, 0)
     levels = np.arange(lo, hi + 1, dtype=float) * step_kw
     cw = np.concatenate([[0.0], np.cumsum(w)])  # time-weighted (equal weights at a steady 1 Hz)
     share = 1.0 - cw[np.searchsorted(p, levels, side="right")] / cw[-1]

@@ -17,7 +17,8 @@ import pytest
 
 from mobility.lake import Lake
 from pipelines.ingest import ingest
-from tests.synth import nmea_track
+
+pytestmark = pytest.mark.slow  # a 25 Hz CAN log through `mobility ingest` (~4 s)
 
 DBC = """VERSION ""
 
@@ -37,7 +38,7 @@ T0 = dt.datetime(2011, 12, 16, 15, 0, 0)
 N = 120
 
 
-def _mission(landing):
+def _mission(landing, nmea_track):
     d = landing / "equinox" / "verified-second"
     d.mkdir(parents=True)
     alt = 100.0 + 0.58 * np.arange(N)  # constant climb, dh/dt = 0.58 m/s (Table 3)
@@ -62,9 +63,9 @@ def _mission(landing):
 
 
 @pytest.fixture(scope="module")
-def lake(tmp_path_factory):
+def lake(tmp_path_factory, nmea_track):
     base = tmp_path_factory.mktemp("verified")
-    _mission(base / "landing")
+    _mission(base / "landing", nmea_track)
     s = ingest(base / "landing", base / "lake", progress=False)
     assert s.done == ["equinox.verified-second"], s.failed
     return Lake(str(base / "lake"))

@@ -10,6 +10,8 @@ from mobility.catalog import connect
 from mobility.simulate import build_sample_fleet
 from pipelines.ingest import ingest
 
+pytestmark = pytest.mark.slow  # the demo fleet is simulated and ingested once (~1 min)
+
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):

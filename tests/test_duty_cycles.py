@@ -100,15 +100,31 @@ def test_duty_shares_sum_to_one_and_exceedance_properties(p, mov):
     assert np.all(np.diff(e["p_kw"].to_numpy()) == pytest.approx(0.5))
     pos = sum(1 for x, m in zip(p, moving) if m and x > 0) / n
     assert e.filter(pl.col("p_kw") == 0.0)["share_greater"].item() == pytest.approx(pos)
-    assert s[-1] == 0.0 and s[0] >= (1 - 1 / n) - 1e-12
+    # the curve spans 100 % to 0 %: the first level is below every counted second (ties at the
+    # minimum included: hypothesis finds p = [0.0, 0.0], where a first level of 0 gave 0 %)
+    assert s[0] == 1.0 and s[-1] == 0.0
+    counted = [x for x, m in zip(p, moving) if m]
+    assert e["p_kw"][0] < min(counted) and max(counted) <= e["p_kw"][-1]
 
 
 def test_exceedance_hand_case():
     frames, power = make([-1.0, 0.0, 0.4, 1.0, 2.6])
     e = exceedance(power, frames, step_kw=1.0)
-    assert e["p_kw"].to_list() == [-1.0, 0.0, 1.0, 2.0, 3.0]
-    # P > -1: 4/5; > 0: 3/5; > 1: 1/5 (1.0 is not > 1); > 2: 1/5; > 3: 0
-    assert e["share_greater"].to_list() == pytest.approx([0.8, 0.6, 0.2, 0.2, 0.0])
+    # the minimum -1 is on a level: the first level is the one below it, where the curve is 100 %
+    assert e["p_kw"].to_list() == [-2.0, -1.0, 0.0, 1.0, 2.0, 3.0]
+    # P > -2: 5/5; > -1: 4/5; > 0: 3/5; > 1: 1/5 (1.0 is not > 1); > 2: 1/5; > 3: 0
+    assert e["share_greater"].to_list() == pytest.approx([1.0, 0.8, 0.6, 0.2, 0.2, 0.0])
+
+
+def test_exceedance_ties_at_the_minimum_start_at_100_percent():
+    # every counted second at 0 kW (and 3 of 4 at 1.5 kW): the curve still starts at 1
+    frames, power = make([0.0, 0.0, 0.0])
+    e = exceedance(power, frames, step_kw=0.5)
+    assert e["p_kw"].to_list() == [-0.5, 0.0] and e["share_greater"].to_list() == [1.0, 0.0]
+    frames, power = make([1.5, 1.5, 1.5, 2.2])
+    e = exceedance(power, frames, step_kw=0.5)
+    assert e["p_kw"].to_list() == [0.0, 0.5, 1.0, 1.5, 2.0, 2.5]
+    assert e["share_greater"].to_list() == pytest.approx([1.0, 1.0, 1.0, 0.25, 0.25, 0.0])
 
 
 def test_mission_summary_hand_case():

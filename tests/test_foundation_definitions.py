@@ -56,6 +56,7 @@ def test_good_partition_key():
     assert split_partition_key("stryker-01.fort_lewis-2005") == ("stryker-01", "fort_lewis-2005")
 
 
+@pytest.mark.slow
 def test_dagster_cli_validates_the_workspace():
     import subprocess
     import sys

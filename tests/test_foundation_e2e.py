@@ -15,7 +15,6 @@ import pytest
 from mobility.catalog import connect
 from mobility.lake import Lake
 from pipelines.ingest import ingest
-from tests.synth import straight_mission
 
 V = 10.0
 W_TIRE_KN = 20.88 / 4  # Bozdech 2011, Table 4
@@ -25,7 +24,7 @@ P_DRAG_KW = 1.225 / 2 * 0.42 * 2.686 * V**3 / 1000
 
 
 @pytest.fixture(scope="module")
-def fleet(tmp_path_factory):
+def fleet(tmp_path_factory, straight_mission):
     base = tmp_path_factory.mktemp("e2e")
     landing, lake = base / "landing", base / "lake"
     straight_mission(landing, "equinox", "straight", speed=V, n=180)
@@ -80,7 +79,7 @@ def test_unchanged_mission_is_skipped_and_rerun_is_identical(fleet):
     con.close()
 
 
-def test_read_only_reader_keeps_working_while_a_mission_is_materialised(fleet):
+def test_read_only_reader_keeps_working_while_a_mission_is_materialised(fleet, straight_mission):
     landing, lake, _ = fleet
     straight_mission(landing, "equinox", "second", speed=5.0, n=120)
     con = duckdb.connect(str(lake / "fleet.duckdb"), read_only=True)
@@ -109,7 +108,7 @@ def test_read_only_reader_keeps_working_while_a_mission_is_materialised(fleet):
     con.close()
 
 
-def test_bad_mission_reported_and_others_ingest(tmp_path):
+def test_bad_mission_reported_and_others_ingest(tmp_path, straight_mission):
     landing, lake = tmp_path / "landing", tmp_path / "lake"
     straight_mission(landing, "equinox", "good", n=60)
     bad = landing / "equinox" / "badtoml"

@@ -5,7 +5,6 @@ import dagster as dg
 
 from pipelines.definitions import landing_sensor
 from resources import LandingResource
-from tests.synth import straight_mission
 
 
 def _eval(instance, landing, cursor=None):
@@ -19,7 +18,7 @@ def _apply(instance, result):
         instance.add_dynamic_partitions(req.partitions_def_name, list(req.partition_keys))
 
 
-def test_sensor_new_changed_and_unchanged_missions(tmp_path):
+def test_sensor_new_changed_and_unchanged_missions(tmp_path, straight_mission):
     landing = tmp_path / "landing"
     straight_mission(landing, "veh-a", "m1")
     straight_mission(landing, "veh-a", "m2", speed=5.0)
@@ -45,7 +44,7 @@ def test_sensor_new_changed_and_unchanged_missions(tmp_path):
         assert json.loads(r3.cursor).keys() == {"veh-a.m1", "veh-a.m2"}
 
 
-def test_sensor_caps_runs_per_tick(tmp_path, monkeypatch):
+def test_sensor_caps_runs_per_tick(tmp_path, monkeypatch, straight_mission):
     import pipelines.definitions as d
 
     landing = tmp_path / "landing"

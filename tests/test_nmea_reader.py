@@ -120,6 +120,7 @@ def test_missing_file(tmp_path):
         read_nmea(tmp_path / "nope.nmea")
 
 
+@pytest.mark.slow
 def test_chunking_gives_same_result(tmp_path):
     lines = []
     for i in range(200):

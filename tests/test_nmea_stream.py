@@ -169,6 +169,7 @@ def _peak_growth_mb(fn: str, log: Path, out: Path) -> float:
     return json.loads(res.stdout.strip().splitlines()[-1])["growth_mb"]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
 def test_write_nmea_parquet_peak_memory_does_not_grow_with_the_file(tmp_path):
     small, large = tmp_path / "small.log", tmp_path / "large.log"

@@ -8,7 +8,6 @@ import math
 import numpy as np
 import polars as pl
 import pytest
-from test_physics_frames import make_frames
 
 from mobility import physics as ph
 from mobility import resistance as res
@@ -35,7 +34,7 @@ def mr_straight_kn(ci=4137.0):
     return 4 * w * (12 / nc**2 + 0.007)
 
 
-def test_output_schema():
+def test_output_schema(make_frames):
     out = ph.compute_power(make_frames([5.0, 5.0]), cfg())
     assert list(out.columns[: len(POWER_1HZ)]) == list(POWER_1HZ)
     assert [out.schema[c] for c in POWER_1HZ] == list(POWER_1HZ.values())
@@ -44,7 +43,7 @@ def test_output_schema():
 
 
 @pytest.mark.parametrize("step", ["thesis", "fastsim"])
-def test_constant_speed_flat_is_mr_plus_drag(step):
+def test_constant_speed_flat_is_mr_plus_drag(make_frames, step):
     v = 12.0
     out = ph.compute_power(make_frames(np.full(20, v)), cfg(step=step))
     drag = 0.5 * RHO * 0.42 * 2.686 * v**3 / 1000
@@ -58,7 +57,7 @@ def test_constant_speed_flat_is_mr_plus_drag(step):
 
 
 @pytest.mark.parametrize("step", ["thesis", "fastsim"])
-def test_constant_grade_adds_mgv_sin(step):
+def test_constant_grade_adds_mgv_sin(make_frames, step):
     v, g = 8.0, 0.075
     sin = math.sin(math.atan(g))
     flat = ph.compute_power(make_frames(np.full(10, v)), cfg(step=step))
@@ -68,7 +67,7 @@ def test_constant_grade_adds_mgv_sin(step):
                                rtol=1e-12)
 
 
-def test_constant_acceleration_gives_m_1_gamma_a_v():
+def test_constant_acceleration_gives_m_1_gamma_a_v(make_frames):
     a = 0.8
     v = 2.0 + a * np.arange(15)
     out = ph.compute_power(make_frames(v, gear=3), cfg())
@@ -79,7 +78,7 @@ def test_constant_acceleration_gives_m_1_gamma_a_v():
     assert (out["gamma"] == gamma).all()
 
 
-def test_constant_acceleration_fastsim_step_is_kinetic_energy_difference():
+def test_constant_acceleration_fastsim_step_is_kinetic_energy_difference(make_frames):
     a = 0.8
     v = 2.0 + a * np.arange(15)
     out = ph.compute_power(make_frames(v), cfg(step="fastsim"))
@@ -90,7 +89,7 @@ def test_constant_acceleration_fastsim_step_is_kinetic_energy_difference():
     np.testing.assert_allclose(out["p_drag_kw"], 0.5 * RHO * 0.42 * 2.686 * vbar**3 / 1000, rtol=1e-12)
 
 
-def test_fastsim_step_does_not_cross_segments():
+def test_fastsim_step_does_not_cross_segments(make_frames):
     v = np.array([0.0, 2.0, 4.0, 10.0, 12.0])
     f = make_frames(v).with_columns(segment=pl.Series([0, 0, 0, 1, 1], dtype=pl.Int32))
     out = ph.compute_power(f, cfg(step="fastsim"))
@@ -98,7 +97,7 @@ def test_fastsim_step_does_not_cross_segments():
     assert out["p_inertia_kw"][4] == pytest.approx(M * (144 - 100) / 2 / 1000)
 
 
-def test_gamma_from_wheel_inertia_when_gear_unknown():
+def test_gamma_from_wheel_inertia_when_gear_unknown(make_frames):
     veh = {"base": "equinox-2005", "wheel_inertia_kg_m2": 0.9}
     c = parse_mission({"vehicle": veh})
     out = ph.compute_power(make_frames([5.0, 6.0, 7.0]), c)
@@ -119,7 +118,7 @@ def test_ackermann_steer_angles():
     assert 1 / math.tan(ao[1]) - 1 / math.tan(ai[1]) == pytest.approx(1.58 / wb)
 
 
-def test_circle_of_5m_raises_mr_by_steered_wheel_numerics():
+def test_circle_of_5m_raises_mr_by_steered_wheel_numerics(make_frames):
     v, r = 2.3, 5.0
     straight = ph.compute_power(make_frames(np.full(5, v)), cfg())
     turn = ph.compute_power(make_frames(np.full(5, v), turn_radius_m=r), cfg())
@@ -140,7 +139,7 @@ def test_circle_of_5m_raises_mr_by_steered_wheel_numerics():
     assert (gentle["p_mr_kw"] > straight["p_mr_kw"]).all() and gentle["mr_flag"].null_count() == 5
 
 
-def test_soft_soil_clamps_nc_and_flags_invalid():
+def test_soft_soil_clamps_nc_and_flags_invalid(make_frames):
     out = ph.compute_power(make_frames([3.0, 3.0]), cfg(ci_kpa=100.0))  # Nc ≈ 3.1 < NC_MIN
     assert (out["mr_flag"] == "nc-clamped").all()
     assert not out["valid"].any()
@@ -149,7 +148,7 @@ def test_soft_soil_clamps_nc_and_flags_invalid():
     assert np.isfinite(out["p_mr_kw"].to_numpy()).all()
 
 
-def test_alternative_motion_resistance_models():
+def test_alternative_motion_resistance_models(make_frames):
     v = 10.0
     f = make_frames(np.full(3, v))
     w = M * G_MPS2 / 1000 / 4
@@ -164,14 +163,14 @@ def test_alternative_motion_resistance_models():
     assert crr["p_mr_kw"][0] == pytest.approx(M * G_MPS2 * 0.00675 * math.cos(math.atan(0.1)) * v / 1000)
 
 
-def test_crr_without_coefficient_is_an_input_error():
+def test_crr_without_coefficient_is_an_input_error(make_frames):
     c = cfg(motion_resistance="crr")
     c = dataclasses.replace(c, vehicle=dataclasses.replace(c.vehicle, crr=None))
     with pytest.raises(InputError, match="crr"):
         ph.compute_power(make_frames([1.0]), c)
 
 
-def test_coarse_soil_uses_brixius_with_flag():
+def test_coarse_soil_uses_brixius_with_flag(make_frames):
     f = make_frames(np.full(3, 4.0))
     coarse = ph.compute_power(f, cfg(soil="coarse", ci_kpa=1536))
     brix = ph.compute_power(f, cfg(motion_resistance="brixius", ci_kpa=1536))
@@ -180,7 +179,7 @@ def test_coarse_soil_uses_brixius_with_flag():
     assert coarse["valid"].all()
 
 
-def test_drawbar_constant_and_per_second():
+def test_drawbar_constant_and_per_second(make_frames):
     # Eq. 18, P = F·cos(Θ)·V with Θ the hitch force's angle to the vehicle axis (Sec. 3.8), not the
     # slope: on a 5 % grade with the load along the axis, P = F·V
     v, g, fn = 3.0, 0.05, 2000.0
@@ -197,7 +196,7 @@ def test_drawbar_constant_and_per_second():
                                out["p_mobility_kw"] - out["p_drawbar_kw"])
 
 
-def test_measured_power_only_clutch_engaged_brake_off():
+def test_measured_power_only_clutch_engaged_brake_off(make_frames):
     f = make_frames(np.full(6, 9.0), gear=[2, 2, 2, 2, None, 2],
                     engine_speed_rpm=[1894.0, 1894, 1894, None, 1894, 1894],
                     engine_torque_nm=[88.64, 88.64, 88.64, 88.64, 88.64, 88.64],
@@ -215,13 +214,13 @@ def test_measured_power_only_clutch_engaged_brake_off():
     assert out["p_engine_kw"][3] is None and out["p_engine_kw"][1] == pytest.approx(pe)
 
 
-def test_no_can_gives_null_engine_power():
+def test_no_can_gives_null_engine_power(make_frames):
     out = ph.compute_power(make_frames([5.0, 5.0]), cfg())
     assert out["p_engine_kw"].null_count() == 2 and out["p_drivewheel_kw"].null_count() == 2
     assert (out["meas_reason"] == "no-can").all()
 
 
-def test_missing_inputs_give_null_terms_and_invalid():
+def test_missing_inputs_give_null_terms_and_invalid(make_frames):
     f = make_frames([5.0, 5.0, 5.0], gps_ok=[True, False, True]).with_columns(
         speed_mps=pl.Series([5.0, 5.0, None]))
     out = ph.compute_power(f, cfg())
@@ -229,12 +228,12 @@ def test_missing_inputs_give_null_terms_and_invalid():
     assert out["p_mobility_kw"][2] is None
 
 
-def test_empty_frames():
+def test_empty_frames(make_frames):
     out = ph.compute_power(make_frames(np.zeros(0)), cfg())
     assert out.height == 0 and list(out.columns[: len(POWER_1HZ)]) == list(POWER_1HZ)
 
 
-def test_fastsim_step_restarts_after_a_time_gap():
+def test_fastsim_step_restarts_after_a_time_gap(make_frames):
     v = np.array([10.0, 10.0, 12.0, 12.0])
     f = make_frames(v)
     t = f["utc"].to_list()

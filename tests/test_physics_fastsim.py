@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
-from test_physics_frames import make_frames
 
 from mobility import physics as ph
 from mobility.config import parse_mission
@@ -34,7 +33,13 @@ def ref(cycle):
     return REF.filter(pl.col("cycle") == cycle)
 
 
-def frames_for(cycle):
+@pytest.fixture(scope="module")
+def frames_for(make_frames):
+    """frames_for(cycle): frames_1hz of FASTSim's achieved speed on the cycle, with its grade."""
+    return lambda cycle: _frames_for(make_frames, cycle)
+
+
+def _frames_for(make_frames, cycle):
     r = ref(cycle)
     cyc = pl.read_csv(DATA / "fastsim-cycles" / f"{cycle}.csv")
     assert cyc["cycSecs"].to_list() == r["time_s"].to_list()
@@ -56,7 +61,7 @@ def test_vehicle_matches_fastsim_database():
 
 
 @pytest.mark.parametrize("cycle", CYCLES)
-def test_fastsim_step_per_second_parity(cycle):
+def test_fastsim_step_per_second_parity(frames_for, cycle):
     out = ph.compute_power(frames_for(cycle), cfg("fastsim"))
     r = ref(cycle)
     pairs = {"p_drag_kw": "drag_kw", "p_mr_kw": "rr_kw", "p_grade_kw": "ascent_kw"}
@@ -71,7 +76,7 @@ def test_fastsim_step_per_second_parity(cycle):
 
 
 @pytest.mark.parametrize("cycle", CYCLES)
-def test_thesis_convention_energy_agrees(cycle):
+def test_thesis_convention_energy_agrees(frames_for, cycle):
     out = ph.compute_power(frames_for(cycle), cfg("thesis"))
     p = out["p_mobility_kw"].to_numpy()
     q = ref(cycle)["cyc_whl_kw_req"].to_numpy()

@@ -4,7 +4,6 @@ from __future__ import annotations
 import math
 
 import pytest
-from test_physics_frames import make_frames
 
 from mobility import physics as ph
 from mobility import resistance as res
@@ -41,7 +40,7 @@ def test_terms_one_by_one():
     assert ph.p_drivewheel_kw(p_eng, p_acc, 0.91) == pytest.approx(13.46, abs=0.005)  # 13.46 kW
 
 
-def test_compute_power_golden_second():
+def test_compute_power_golden_second(make_frames):
     cfg = parse_mission({"vehicle": "equinox-2005", "ci_kpa": 4137,
                          "atmosphere": {"air_density_kg_m3": 1.206}})  # Table 4: ρ 1.206
     f = make_frames([9.16], accel_mps2=-0.026, dhdt_mps=0.58, turn_radius_m=math.inf, gear=2,

@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_physics_frames import make_frames
 
 from mobility import physics as ph
 from mobility.config import parse_mission
@@ -19,19 +19,23 @@ def cfg(mass=None, **kw):
     return parse_mission({"vehicle": veh, **kw})
 
 
-def route_frames(v, h):
-    """Frames of a route with elevation h (m) per second; dh/dt by central difference."""
-    h = np.asarray(h, float)
-    dhdt = np.gradient(h) if len(h) > 1 else np.zeros(1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        grade = np.where(np.asarray(v) > 0, dhdt / np.maximum(v, 1e-9), 0.0)
-    return make_frames(v, dhdt_mps=dhdt, grade=np.clip(grade, -1, 1))
+@pytest.fixture(scope="module")
+def route_frames(make_frames):
+    def build(v, h):
+        """Frames of a route with elevation h (m) per second; dh/dt by central difference."""
+        h = np.asarray(h, float)
+        dhdt = np.gradient(h) if len(h) > 1 else np.zeros(1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            grade = np.where(np.asarray(v) > 0, dhdt / np.maximum(v, 1e-9), 0.0)
+        return make_frames(v, dhdt_mps=dhdt, grade=np.clip(grade, -1, 1))
+
+    return build
 
 
 @settings(max_examples=30, deadline=None)
 @given(v=speeds, k=st.floats(0.2, 10.0), step=st.sampled_from(["thesis", "fastsim"]),
        mr=st.sampled_from(["crr", "vti-fine"]))
-def test_power_scales_with_mass_where_it_should(v, k, step, mr):
+def test_power_scales_with_mass_where_it_should(route_frames, v, k, step, mr):
     h = np.linspace(0, 3.0, len(v))
     f = route_frames(v, h)
     m0 = 2000.0
@@ -52,7 +56,7 @@ def test_power_scales_with_mass_where_it_should(v, k, step, mr):
 
 @settings(max_examples=30, deadline=None)
 @given(h=heights, v=st.floats(1.0, 30.0))
-def test_reversing_route_swaps_grade_energy_sign(h, v):
+def test_reversing_route_swaps_grade_energy_sign(route_frames, h, v):
     h = np.r_[0.0, 0.0, h, 5.0, 5.0]  # level ends: the central-difference sum telescopes
     n = len(h)
     fwd = ph.compute_power(route_frames(np.full(n, v), h), cfg())
@@ -67,7 +71,7 @@ def test_reversing_route_swaps_grade_energy_sign(h, v):
 
 @settings(max_examples=30, deadline=None)
 @given(h=heights, v=st.floats(0.5, 30.0), mr=st.sampled_from(["crr", "vti-fine", "brixius"]))
-def test_hill_loop_never_costs_less_than_flat(h, v, mr):
+def test_hill_loop_never_costs_less_than_flat(route_frames, h, v, mr):
     hill = np.r_[0.0, 0.0, np.abs(h), 0.0, 0.0]  # up, then back down to the start height
     n = len(hill)
     flat = ph.compute_power(route_frames(np.full(n, v), np.zeros(n)), cfg(motion_resistance=mr))

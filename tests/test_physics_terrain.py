@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-from test_physics_frames import make_frames
 
 from mobility import physics as ph
 from mobility.config import parse_mission
@@ -79,7 +78,7 @@ def test_bad_file(tmp_path):
         load_terrain(p)
 
 
-def test_compute_power_uses_terrain_ci_and_soil():
+def test_compute_power_uses_terrain_ci_and_soil(make_frames):
     t = terrain_from_geojson(fc(feat([SQUARE], 1536, "coarse"), feat([PATCH], 1970)))
     f = make_frames(np.full(3, 5.0), lat_deg=[35.5, 35.15, 40.0], lon_deg=[-83.5, -83.85, -83.5])
     cfg = parse_mission({"vehicle": "stryker-icv", "ci_kpa": 4137})

@@ -1,10 +1,10 @@
 """QA: closed-form missions checked from OUTSIDE, through the public surface only (CONTRACT.md):
 `mobility ingest LANDING --lake DIR`, `mobility nmea`, the Parquet lake and `<lake>/fleet.duckdb`.
 
-The NMEA text is generated here, independently of tests/synth.py and of the product: positions on
-a local ellipsoidal tangent plane (meridian / prime-vertical radii of WGS 84), GGA and RMC with
-their XOR checksums. Every expectation is a hand calculation from MODEL.md with the equation in a
-comment; the vehicle is the catalog Equinox (MODEL.md "Vehicles", Table 4):
+The NMEA text is generated here, independently of the shared builders (tests/conftest.py) and of
+the product: positions on a local ellipsoidal tangent plane (meridian / prime-vertical radii of
+WGS 84), GGA and RMC with their XOR checksums. Every expectation is a hand calculation from
+MODEL.md with the equation in a comment; the vehicle is the catalog Equinox (MODEL.md "Vehicles", Table 4):
 m = 2128.44 kg (20.88 kN / 9.81), g = 9.81, 4 tires b 0.225, d 0.71, h 0.125, δ 0.017 m,
 C_D 0.42, A_f 2.686 m², Crr 0.00675, wheelbase 2.858 m, track 1.58 m (catalog file).
 
@@ -23,6 +23,8 @@ from pathlib import Path
 
 import duckdb
 import pytest
+
+pytestmark = pytest.mark.slow  # runs the `mobility` CLI in subprocesses (~25 s)
 
 # ---------------------------------------------------------------- independent NMEA generator
 A_WGS, E2 = 6378137.0, 6.69437999014e-3

@@ -39,6 +39,7 @@ def test_expected_missions_and_files(fleet):
     assert len(truths) == len(EXPECTED) - 1  # the real gpsd log has no truth
 
 
+@pytest.mark.slow
 def test_fleet_ingests_with_expected_rows(fleet):
     from mobility.pipeline import run_mission
 
