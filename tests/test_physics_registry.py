@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from test_physics_frames import make_frames
 
 from mobility import physics as ph
 from mobility import resistance as res
@@ -35,7 +34,7 @@ def test_every_model_has_a_description_and_its_name():
         assert entry.name == name and entry.description and callable(entry.resistance_kn)
 
 
-def test_a_new_model_is_one_function_and_one_registry_line(monkeypatch):
+def test_a_new_model_is_one_function_and_one_registry_line(make_frames, monkeypatch):
     """A constant MR/W = 0.02 model (closed form: P_MR = 0.02·m·g·V), registered in one line, is
     accepted by mission.toml validation and used by compute_power."""
     def mr_constant_kn(vehicle, ci_kpa, turn_radius_m, coarse=None, grade=None):
@@ -67,7 +66,7 @@ def test_step_terms_closed_form():
     assert ph.p_mr_kw(0.5, 4.0) == 2.0  # kN·m/s = kW
 
 
-def test_unknown_step_convention_is_an_error():
+def test_unknown_step_convention_is_an_error(make_frames):
     import dataclasses
 
     cfg = dataclasses.replace(parse_mission({"vehicle": "equinox-2005"}), step="fastsim2")
