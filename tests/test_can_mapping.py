@@ -36,7 +36,7 @@ def rav4_candump(tmp_path_factory):
 
 def test_rav4_wheel_speeds_average_equals_comma_speed(rav4_candump):
     fr = read_frames(rav4_candump)
-    assert fr.stats["frames"] == sum(1 for _ in can.LogReader(str(rav4_candump)))  # same count as python-can
+    assert fr.stats["n_frames"] == sum(1 for _ in can.LogReader(str(rav4_candump)))  # same count as python-can
     dbs = load_dbcs([DATA / "comma2k19" / "toyota_wheel_speeds.dbc"])
     res = decode(fr.frames, dbs)
     cfg = {"wheel_speed_rpm": ["WHEEL_SPEEDS.WHEEL_SPEED_FL", "WHEEL_SPEEDS.WHEEL_SPEED_FR",

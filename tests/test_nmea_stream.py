@@ -21,7 +21,9 @@ from polars.testing import assert_frame_equal
 
 import mobility.nmea as nmea
 from mobility.errors import InputError
+from mobility.nmea import duplicates as nmea_duplicates
 from mobility.nmea import iter_nmea, read_nmea, write_nmea_parquet
+from mobility.nmea import reader as nmea_reader
 
 GPSD = Path(__file__).parent / "data" / "gpsd"
 LOGS = sorted(p for p in GPSD.glob("*.log") if p.name != "hp58534a.log")   # that one has no epoch
@@ -77,7 +79,7 @@ def test_duplicates_across_chunk_boundaries(tmp_path):
 def test_duplicate_beyond_the_window_kept_by_stream_dropped_by_read_nmea(monkeypatch):
     log = GPSD / "humminbird-M37.log"
     ref = read_nmea(log)
-    monkeypatch.setattr(nmea, "DUP_WINDOW", 1)
+    monkeypatch.setattr(nmea_duplicates, "DUP_WINDOW", 1)
     fixes, rejects = _collect(iter_nmea(log, chunk_lines=7))
     assert fixes.height > ref.fixes.height                   # documented streaming limit
     assert_frame_equal(read_nmea(log, chunk_lines=7).fixes, ref.fixes)   # read_nmea: global rule
@@ -92,7 +94,7 @@ def test_held_back_epochs_spill_to_disk_and_match(tmp_path, monkeypatch):
     log.write_bytes(b"\n".join(ln for ln in src if b"RMC" not in ln and b"ZDA" not in ln))
     spill_dir = tmp_path / "spill"
     spill_dir.mkdir()
-    monkeypatch.setattr(nmea, "_SPILL_MIN_EPOCHS", 5)
+    monkeypatch.setattr(nmea_reader, "_SPILL_MIN_EPOCHS", 5)
     monkeypatch.setattr("tempfile.tempdir", str(spill_dir))
     day = dt.date(2021, 3, 4)
     stream = iter_nmea(log, date=day, chunk_lines=7)

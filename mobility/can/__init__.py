@@ -2,17 +2,17 @@
 
 Public API (others depend on exactly this):
     sniff_can(path) -> str | None
-    read_frames(path) -> FramesResult          (iter_frames(path) streams in chunks)
+    read_frames(path) -> CanLog                (iter_frames(path) streams in chunks)
     load_dbcs(paths) -> list[cantools.database.Database]
     decode(frames, dbcs, *, obd2=True, j1939=True) -> DecodeResult
     model_inputs(signals, can_cfg, dbcs) -> pl.DataFrame
     gnss_time_pairs(signals) -> pl.DataFrame | None
 """
 from mobility.can.decoder import DecodeResult, decode, load_dbcs
-from mobility.can.formats import FRAMES, FramesResult, iter_frames, read_frames, sniff_can
+from mobility.can.formats import FRAMES, CanLog, iter_frames, read_frames, sniff_can
 from mobility.can.mapping import MODEL_INPUTS, gnss_time_pairs, model_inputs
 
 __all__ = [
-    "FRAMES", "MODEL_INPUTS", "DecodeResult", "FramesResult", "decode", "gnss_time_pairs", "iter_frames",
+    "FRAMES", "MODEL_INPUTS", "CanLog", "DecodeResult", "decode", "gnss_time_pairs", "iter_frames",
     "load_dbcs", "model_inputs", "read_frames", "sniff_can",
 ]

@@ -1,0 +1,132 @@
+"""Vector ASC (CANalyzer/CANoe text log): a header (``date``, ``base hex|dec``, ``begin triggerblock``)
+and frame lines ``0.012345 1  123x  Rx   d 8 00 11 22 ...``. Times are offsets from the ``date`` line
+(the recording PC's local time, no time zone in the file: ``start_time_utc`` as written); channels
+are the file's channel numbers minus one (as python-can gives them). Decimal-base files (rare) are
+read by python-can's ``ASCReader``."""
+from __future__ import annotations
+
+import datetime as _dt
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+import polars as pl
+
+from mobility.can.formats.base import (
+    BODY,
+    NO,
+    R_ERROR,
+    R_FD,
+    R_REMOTE,
+    SIGNATURE,
+    Chunk,
+    Head,
+    ReadOptions,
+    dlc2len,
+)
+from mobility.can.formats.gz import read_head
+from mobility.can.formats.pythoncan import iter_python_can
+from mobility.can.formats.text import iter_text
+
+_RE_ASC_HDR = re.compile(rb"^(date\s+\w+\s|base\s+(hex|dec)\b|begin\s+triggerblock\b|(no\s+)?internal\s+events\s+logged)", re.I)
+_RE_ASC_FRAME = re.compile(rb"^\s*\d+\.\d+\s+(\d+\s+(\w+\s+(Tx|Rx)|ErrorFrame)|CANFD)", re.I)
+
+
+def sniff(head: Head) -> int:
+    """SIGNATURE for an ASC header line among the first 50 lines; BODY when at least half of the
+    first non-comment lines are ASC frame lines."""
+    if any(_RE_ASC_HDR.match(ln) for ln in head.lines[:50]):
+        return SIGNATURE
+    body = head.body
+    if body and sum(1 for ln in body if _RE_ASC_FRAME.match(ln)) >= max(1, len(body) // 2):
+        return BODY
+    return NO
+
+
+def read(path: Path, source: str, opts: ReadOptions) -> Iterator[Chunk]:
+    base, start = _asc_header(read_head(path, 8192))
+    info = {"start_time_utc": start}
+    if base == "dec":  # rare: decimal ids/bytes - python-can's reader handles it
+        return ((fr, rj, info) for fr, rj, _info in iter_python_can(path, "asc", source))
+    return iter_text(path, source, opts.chunk_bytes, parse, info)
+
+
+_ASC_DATA_RE = (
+    r"^\s*(\d+\.\d+)\s+(\d+)\s+([0-9A-Fa-f]+)([xX]?)\s+(?i:rx|tx)\s+(?i:d)\s+([0-9A-Fa-f]+)"
+    r"((?:\s+[0-9A-Fa-f]{2}\b)*)"
+)
+_ASC_MSG_RE = r"(?i)^\s*\d+\.\d+\s+(\d+\s+(\w+\s+(Tx|Rx)|ErrorFrame)|CANFD)"
+_ASC_REMOTE_RE = r"(?i)^\s*\d+\.\d+\s+\d+\s+\w+\s+(tx|rx)\s+r\b"
+_ASC_ERR_RE = r"(?i)^\s*\d+\.\d+\s+\d+\s+errorframe"
+_ASC_FD_RE = r"(?i)^\s*\d+\.\d+\s+canfd\s"
+
+
+def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
+    df = lines.with_row_index("i").with_columns(line_no=pl.col("i").cast(pl.Int64) + line0)
+    df = df.filter(pl.col("line").str.contains(_ASC_MSG_RE))
+    g = df.with_columns(pl.col("line").str.extract_groups(_ASC_DATA_RE).alias("g")).unnest("g")
+    g = g.rename({"1": "ts", "2": "ch", "3": "idh", "4": "x", "5": "dlch", "6": "bytes"})
+    g = g.with_columns(
+        nbytes=pl.min_horizontal(dlc2len(pl.col("dlch").str.to_integer(base=16, strict=False)), pl.lit(8)),
+        hexs=pl.col("bytes").str.replace_all(r"\s+", ""),
+    )
+    reason = (
+        pl.when(pl.col("line").str.contains(_ASC_FD_RE) & pl.col("line").str.contains(r"(?i)\berrorframe\b"))
+        .then(pl.lit(R_ERROR))
+        .when(pl.col("line").str.contains(_ASC_FD_RE)).then(pl.lit(R_FD))
+        .when(pl.col("line").str.contains(_ASC_ERR_RE)).then(pl.lit(R_ERROR))
+        .when(pl.col("line").str.contains(_ASC_REMOTE_RE)).then(pl.lit(R_REMOTE))
+        .when(pl.col("ts").is_null()).then(pl.lit("unparsed ASC frame line"))
+        .when(pl.col("hexs").str.len_bytes() < 2 * pl.col("nbytes"))
+        .then(pl.lit("truncated frame (fewer data bytes than DLC)"))
+        .otherwise(None)
+    )
+    g = g.with_columns(reason=reason)
+    bad = g.filter(pl.col("reason").is_not_null())
+    good = g.filter(pl.col("reason").is_null())
+    frames = good.select(
+        t_log_s=pl.col("ts").cast(pl.Float64),
+        channel=(pl.col("ch").cast(pl.Int64) - 1).cast(pl.String),
+        frame_id=pl.col("idh").str.to_integer(base=16).cast(pl.UInt32),
+        is_extended=pl.col("x").str.len_bytes() > 0,
+        dlc=pl.col("nbytes").cast(pl.UInt8),
+        data=pl.col("hexs").str.slice(0, 2 * pl.col("nbytes")).str.decode("hex"),
+        line_no=pl.col("line_no"),
+    )
+    rej = bad.select(
+        source_file=pl.lit(source), line_no="line_no", raw=pl.col("line").str.slice(0, 200), reason="reason"
+    )
+    return frames, rej
+
+
+_MONTHS = {"jan": 1, "feb": 2, "mar": 3, "mär": 3, "apr": 4, "may": 5, "mai": 5, "jun": 6, "jul": 7,
+           "aug": 8, "sep": 9, "oct": 10, "okt": 10, "nov": 11, "dec": 12, "dez": 12}
+
+
+def _asc_date(s: str) -> _dt.datetime | None:
+    """'Sam Sep 30 15:06:13.191 2017' / 'Tue May 27 04:09:35.000 pm 2014' -> naive datetime."""
+    m = re.match(r"\s*\w+\s+(\w+)\s+(\d+)\s+(\d+):(\d+):(\d+)(?:\.(\d+))?\s*(am|pm)?\s+(\d{4})", s, re.I)
+    if not m or m.group(1).lower() not in _MONTHS:
+        return None
+    mon, day, hh, mm, ss, frac, ampm, year = m.groups()
+    hh = int(hh)
+    if ampm:
+        hh = hh % 12 + (12 if ampm.lower() == "pm" else 0)
+    us = int((frac or "0").ljust(6, "0")[:6])
+    try:
+        return _dt.datetime(int(year), _MONTHS[mon.lower()], int(day), hh, int(mm), int(ss), us)
+    except ValueError:
+        return None
+
+
+def _asc_header(head: bytes) -> tuple[str, _dt.datetime | None]:
+    base, start = "hex", None
+    for raw in head.split(b"\n")[:50]:
+        ln = raw.decode("latin-1").strip()
+        m = re.match(r"date\s+(.+)", ln, re.I)
+        if m and start is None:
+            start = _asc_date(m.group(1))
+        m = re.match(r"base\s+(hex|dec)", ln, re.I)
+        if m:
+            base = m.group(1).lower()
+    return base, start

@@ -1,0 +1,61 @@
+"""python-can CSV (``can.CSVWriter``): header ``timestamp,arbitration_id,extended,remote,error,dlc,data``,
+then one frame per line with the data bytes in base64. Timestamps are absolute epoch seconds."""
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import polars as pl
+
+from mobility.can.formats.base import NO, R_ERROR, R_FD, R_REMOTE, SIGNATURE, Chunk, Head, ReadOptions
+from mobility.can.formats.text import iter_text
+
+_CSV_HEADER = b"timestamp,arbitration_id,extended,remote,error,dlc,data"
+
+
+def sniff(head: Head) -> int:
+    """SIGNATURE when the first line is python-can's CSV header."""
+    return SIGNATURE if head.lines and head.lines[0].lower().startswith(_CSV_HEADER) else NO
+
+
+def read(path: Path, source: str, opts: ReadOptions) -> Iterator[Chunk]:
+    return iter_text(path, source, opts.chunk_bytes, parse)
+
+
+def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
+    df = lines.with_row_index("i").with_columns(line_no=pl.col("i").cast(pl.Int64) + line0)
+    if line0 == 1:  # the header line
+        df = df.filter(pl.col("line_no") > 1)
+    df = df.filter(pl.col("line").str.strip_chars().str.len_bytes() > 0)
+    parts = pl.col("line").str.split_exact(",", 6).struct.rename_fields(
+        ["ts", "aid", "ext", "rtr", "err", "dlcs", "b64"])
+    g = df.with_columns(parts.alias("p")).unnest("p")
+    g = g.with_columns(
+        tsf=pl.col("ts").str.strip_chars().cast(pl.Float64, strict=False),
+        rid=pl.col("aid").str.strip_chars().str.replace(r"^0[xX]", "").str.to_integer(base=16, strict=False),
+        data=pl.col("b64").str.strip_chars().str.decode("base64", strict=False),
+    )
+    reason = (
+        pl.when(pl.col("tsf").is_null() | pl.col("rid").is_null()).then(pl.lit("unparsed CSV line"))
+        .when(pl.col("err").str.strip_chars() == "1").then(pl.lit(R_ERROR))
+        .when(pl.col("rtr").str.strip_chars() == "1").then(pl.lit(R_REMOTE))
+        .when(pl.col("data").is_null()).then(pl.lit("bad base64 data"))
+        .when(pl.col("data").bin.size() > 8).then(pl.lit(R_FD))
+        .otherwise(None)
+    )
+    g = g.with_columns(reason=reason)
+    bad = g.filter(pl.col("reason").is_not_null())
+    good = g.filter(pl.col("reason").is_null())
+    frames = good.select(
+        t_log_s="tsf",
+        channel=pl.lit(None, pl.String),
+        frame_id=(pl.col("rid") & 0x1FFFFFFF).cast(pl.UInt32),
+        is_extended=pl.col("ext").str.strip_chars() == "1",
+        dlc=pl.col("data").bin.size().cast(pl.UInt8),
+        data="data",
+        line_no="line_no",
+    )
+    rej = bad.select(
+        source_file=pl.lit(source), line_no="line_no", raw=pl.col("line").str.slice(0, 200), reason="reason"
+    )
+    return frames, rej

@@ -1,0 +1,145 @@
+"""ASAM MDF 4 (``.MF4``, e.g. CSS Electronics CANedge "bus logging"): asammdf column access per
+CAN channel group (CAN_DataFrame, CAN_ErrorFrame, CAN_RemoteFrame), in record chunks. Times are
+offsets from the header start time (converted to UTC: ``start_time_utc``); ``channel`` is
+``BusChannel``; ``line_no`` the record index within its channel group."""
+from __future__ import annotations
+
+import datetime as _dt
+import gzip
+import io
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from mobility.can.formats.base import (
+    NO,
+    R_ERROR,
+    R_FD,
+    R_REMOTE,
+    SIGNATURE,
+    Chunk,
+    Head,
+    ReadOptions,
+    binary_from_matrix,
+    empty_frames,
+    empty_rejects,
+    make_rejects,
+)
+from mobility.can.formats.gz import is_gzip
+from mobility.errors import InputError
+
+
+def sniff(head: Head) -> int:
+    """SIGNATURE for the MDF 4 file identification (``MDF     `` or unfinished ``UnFinMF ``, version 4.x)."""
+    return SIGNATURE if head.raw[:8] in (b"MDF     ", b"UnFinMF ") and head.raw[8:10] == b"4." else NO
+
+
+def read(path: Path, source: str, opts: ReadOptions) -> Iterator[Chunk]:
+    return _iter_mf4(path, source, opts.chunk_records)
+
+
+def _collect_quietly() -> None:
+    import gc
+    import sys
+
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda _u: None
+    try:
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
+
+
+_KINDS = ("CAN_DataFrame", "CAN_ErrorFrame", "CAN_RemoteFrame")
+
+
+def _iter_mf4(path: Path, source: str, chunk_records: int) -> Iterator[Chunk]:
+    mdf = _open_mdf(path)
+    try:
+        st = mdf.header.start_time
+        start = st.astimezone(_dt.UTC).replace(tzinfo=None) if st.tzinfo else st
+        info = {"start_time_utc": start}
+        for gi, kind, n_records in _can_groups(mdf):
+            for off in range(0, n_records, chunk_records):
+                try:
+                    sig = mdf.get(kind, gi, record_offset=off, record_count=chunk_records, raw=False)
+                except Exception as e:
+                    raise InputError(path, f"cannot read MF4 group {gi} ({type(e).__name__}: {e})") from e
+                frames, rej = _records(sig, kind, gi, off, source)
+                yield frames, rej, info
+    finally:
+        mdf.close()
+
+
+def _open_mdf(path: Path):
+    """asammdf's ``MDF`` of ``path`` (gzip: decompressed in memory); ``InputError`` if unreadable."""
+    try:
+        from asammdf import MDF
+    except ImportError as e:  # pragma: no cover
+        raise InputError(path, "reading MF4 needs the asammdf package") from e
+    err = None
+    try:
+        src = io.BytesIO(gzip.decompress(path.read_bytes())) if is_gzip(path) else str(path)
+        return MDF(src)
+    except Exception as e:  # asammdf raises many kinds
+        err = f"{type(e).__name__}: {e}"
+    _collect_quietly()  # asammdf's half-built MDF4 complains in __del__; drop it now, silently
+    raise InputError(path, f"cannot read MF4 file ({err[:300]})")
+
+
+def _can_groups(mdf) -> Iterator[tuple[int, str, int]]:
+    """(group index, frame kind, records) of the CAN bus-event channel groups that have records."""
+    from asammdf.blocks.v4_constants import BUS_TYPE_CAN, FLAG_CG_BUS_EVENT
+
+    for gi, group in enumerate(mdf.groups):
+        cg = group.channel_group
+        if not cg.flags & FLAG_CG_BUS_EVENT or cg.cycles_nr == 0:
+            continue
+        acq = cg.acq_source
+        if acq is None or acq.bus_type != BUS_TYPE_CAN:
+            continue
+        names = [c.name for c in group.channels]
+        kind = next((k for k in _KINDS if k in names), None)
+        if kind is not None:
+            yield gi, kind, cg.cycles_nr
+
+
+def _records(sig, kind: str, gi: int, off: int, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """Frames and rejects of one chunk of records (``sig``: asammdf's Signal of the ``kind`` channel,
+    records from ``off``): error/remote frame groups are all rejects; FD data frames are rejects."""
+    rec = sig.samples
+    n = len(rec)
+    fields = rec.dtype.names
+    t = np.asarray(sig.timestamps, dtype=np.float64)
+    idx = np.arange(off, off + n, dtype=np.int64)
+    if kind != "CAN_DataFrame":
+        ids = rec[f"{kind}.ID"].astype(np.int64) if f"{kind}.ID" in fields else np.zeros(n, np.int64)
+        raw = [f"group {gi} record {i} t={ti:.6f} id=0x{int(x) & 0x1FFFFFFF:X}" for i, ti, x in zip(idx, t, ids)]
+        return empty_frames(), make_rejects(source, idx, raw, R_ERROR if kind == "CAN_ErrorFrame" else R_REMOTE)
+    ids = rec["CAN_DataFrame.ID"].astype(np.uint32)
+    ide = rec["CAN_DataFrame.IDE"].astype(bool) if "CAN_DataFrame.IDE" in fields else (ids & 0x80000000) > 0
+    dl = rec["CAN_DataFrame.DataLength"].astype(np.int64)
+    mat = rec["CAN_DataFrame.DataBytes"]
+    if mat.ndim == 1:
+        mat = mat.reshape(n, -1)
+    ch = rec["CAN_DataFrame.BusChannel"].astype(np.int64) if "CAN_DataFrame.BusChannel" in fields else None
+    fd = rec["CAN_DataFrame.EDL"].astype(bool) if "CAN_DataFrame.EDL" in fields else np.zeros(n, bool)
+    fd |= dl > 8
+    frames = pl.DataFrame({
+        "t_log_s": t,
+        "channel": pl.Series(ch).cast(pl.String) if ch is not None else pl.Series([None] * n, dtype=pl.String),
+        "frame_id": ids & 0x1FFFFFFF,
+        "is_extended": ide,
+        "dlc": np.minimum(dl, 255).astype(np.uint8),
+        "data": binary_from_matrix(mat, dl),
+        "line_no": idx,
+    })
+    rej = empty_rejects()
+    if fd.any():
+        sel = np.flatnonzero(fd)
+        raw = [f"group {gi} record {idx[i]} t={t[i]:.6f} id=0x{int(ids[i]) & 0x1FFFFFFF:X} len={dl[i]}" for i in sel]
+        rej = make_rejects(source, idx[sel], raw, R_FD)
+        frames = frames.filter(pl.Series(~fd))
+    return frames, rej

@@ -1,0 +1,63 @@
+"""Text CAN logs (candump, ASC, CSV): the file is split into lines by polars' CSV reader, chunk by
+chunk (``chunk_bytes`` of text at a time, cut at line ends), and each chunk parsed with vectorised
+polars string operations by the format's parser."""
+from __future__ import annotations
+
+import gzip
+import io
+import zlib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import polars as pl
+
+from mobility.can.formats.base import Chunk
+from mobility.can.formats.gz import open_log
+from mobility.errors import InputError
+
+#: a text parser: (lines frame, first line number, source) -> (frames, rejects)
+Parser = Callable[[pl.DataFrame, int, str], tuple[pl.DataFrame, pl.DataFrame]]
+
+
+def lines_frame(buf: bytes) -> pl.DataFrame:
+    """Split text into lines (one String column ``line``), natively: polars' CSV reader with a
+    separator that does not occur in CAN logs. Empty lines are kept (as null) so that row index
+    = line index."""
+    if not buf:
+        return pl.DataFrame(schema={"line": pl.String})
+    return pl.read_csv(
+        io.BytesIO(buf), has_header=False, separator="\x1f", quote_char=None, new_columns=["line"],
+        schema={"line": pl.String}, encoding="utf8-lossy", truncate_ragged_lines=True,
+    )
+
+
+def text_chunks(path: Path, chunk_bytes: int) -> Iterator[tuple[bytes, int]]:
+    """(chunk, first line number) pieces of a text file, cut at line ends."""
+    line0 = 1
+    tail = b""
+    with open_log(path) as f:
+        while True:
+            try:
+                block = f.read(chunk_bytes)
+            except (EOFError, zlib.error, gzip.BadGzipFile) as e:
+                raise InputError(path, f"truncated or corrupt gzip stream ({e})") from e
+            if not block:
+                break
+            block = tail + block
+            cut = block.rfind(b"\n")
+            if cut < 0:
+                tail = block
+                continue
+            piece, tail = block[: cut + 1], block[cut + 1:]
+            yield piece, line0
+            line0 += piece.count(b"\n")
+    if tail:
+        yield tail, line0
+
+
+def iter_text(path: Path, source: str, chunk_bytes: int, parse: Parser, info: dict | None = None) -> Iterator[Chunk]:
+    """``parse`` applied to each chunk of lines of a text log; ``info`` goes with every chunk."""
+    info = info if info is not None else {}
+    for buf, line0 in text_chunks(path, chunk_bytes):
+        fr, rj = parse(lines_frame(buf), line0, source)
+        yield fr, rj, info

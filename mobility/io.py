@@ -1,0 +1,67 @@
+"""Writing files atomically: readers of a path see the old file or the new one, never half a file.
+
+Every output of the project (lake tables, the catalog, the report, the CLI's Parquet files, the
+streamed NMEA tables) is written to a hidden temporary file next to its final path and moved onto
+it with ``os.replace`` (atomic on one file system) only once complete; on any error the temporary
+file is removed and the previous file, if any, is left as it was.
+
+    with atomic_path("out/table.parquet") as tmp:    # any writer that takes a path
+        writer.write(tmp)
+    atomic_write_parquet(df, "out/table.parquet")
+    atomic_write_text("out/report.md", text)
+"""
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import polars as pl
+
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_parquet", "atomic_write_text", "temp_path"]
+
+
+def temp_path(path: str | os.PathLike) -> Path:
+    """A hidden temporary path next to ``path``, unique to this process and call:
+    ``.<name>.<pid>.<random>.tmp`` in the same folder (so ``os.replace`` onto ``path`` is atomic)."""
+    p = Path(path)
+    return p.with_name(f".{p.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp")
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path (``temp_path``) to write ``path``'s new content to; when the block ends
+    without error it is moved onto ``path`` (``os.replace``), else removed and the error re-raised.
+    The parent folder is created if missing."""
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_path(final)
+    try:
+        yield tmp
+        os.replace(tmp, final)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_parquet(df: pl.DataFrame, path: str | os.PathLike, **write_kw) -> Path:
+    """``df.write_parquet(path, **write_kw)``, atomically (see ``atomic_path``). Returns ``path``."""
+    with atomic_path(path) as tmp:
+        df.write_parquet(tmp, **write_kw)
+    return Path(path)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> Path:
+    """Write ``text`` to ``path`` atomically (see ``atomic_path``). Returns ``path``."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding=encoding)
+    return Path(path)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (see ``atomic_path``). Returns ``path``."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
