@@ -5,6 +5,7 @@ import polars as pl
 
 from assets.common import ids, missions_partitions, schema_check, schema_check_spec, table_metadata
 from mobility import pipeline, schemas
+from mobility.clock import Alignment
 from mobility.config import load_mission
 from mobility.frames import fix_expr
 from mobility.plots import exceedance_png, md_image, power_png
@@ -159,7 +160,7 @@ def mission_aggregates(context: dg.AssetExecutionContext, landing: LandingResour
     frames = _read(lk, "frames_1hz", v, m)
     power = _read(lk, "power_1hz", v, m)
     info = pipeline.info_from_table(_read(lk, "mission_info", v, m))
-    aggs = pipeline.stage_aggregates(frames, power, cfg, info)
+    aggs = pipeline.stage_aggregates(frames, power, cfg, Alignment.from_dict(info) if info else None)
     for t in AGG_TABLES:
         path = lk.write(t, v, m, aggs[t])
         md = table_metadata(aggs[t], path)

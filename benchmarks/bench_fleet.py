@@ -78,7 +78,7 @@ def add_mission(lake: Lake, k: int, data) -> dict[str, float]:
     t0 = time.perf_counter()
     duty = duty_cycle(power, frames, THESIS_BINS_KW)
     exc = exceedance(power, frames)
-    summ = mission_summary(frames, power, CFG, {})
+    summ = mission_summary(frames, power, CFG)
     mis = pl.DataFrame({"vehicle_type": [TYPES[k % len(TYPES)]], "site": [SITES[k % len(SITES)]],
                         "start_utc": [frames["utc"][0]], "end_utc": [frames["utc"][-1]], "status": ["ok"]})
     t1 = time.perf_counter()

@@ -12,23 +12,30 @@ Conventions (used everywhere in the project)
 
 Identifiability: cross-correlating CAN speed with GPS speed measures ``offset + L`` together (the
 GPS speed is late by L). :func:`estimate_clock` therefore returns the offset that aligns CAN speed
-with *GPS speed*; subtract the GPS lag to get the logger's true UTC offset (``build_frames`` does).
+with *GPS speed*; subtract the GPS lag to get the logger's true UTC offset (:func:`align` does).
 The lag itself can only be estimated (:func:`estimate_lag`) against a CAN clock known
 independently of the GPS speed: from mission.toml, or from the logger's own GNSS time
 (:func:`fit_clock_pairs`).
+
+:func:`align` makes the whole decision for a mission (which clock method, which lag) and returns
+an :class:`Alignment`, the typed record the later stages use.
 
 All functions are pure numpy; times are float seconds.
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 
 import numpy as np
+import polars as pl
 from scipy.signal import correlate, correlation_lags
+
+from mobility.config import GPS_LAG_SOURCES
 
 __all__ = [
     "ClockFit", "LagFit", "to_utc", "estimate_clock", "fit_clock_pairs", "estimate_lag",
-    "masked_ncc",
+    "masked_ncc", "Alignment", "GpsSpeeds", "CanTiming", "align", "ALIGNMENT_COLUMNS",
 ]
 
 THESIS_DRIFT = 0.996994  # Bozdech 2011, Sec. 4.3.2 (MODEL.md): CAN s per GPS s
@@ -394,3 +401,250 @@ def estimate_lag(can_utc_s, can_speed_mps, gps_utc_s, gps_speed_mps, *,
     at_edge = i in (0, len(lags) - 1)
     conf = 0.0 if at_edge or not np.isfinite(stderr) else float(np.clip(1 - stderr / 0.25, 0, 1) * max(r, 0))
     return LagFit(lag, float(np.sqrt(cost[i])), stderr, conf, float(scale[i]), int(nn[i]))
+
+
+# --------------------------------------------------------------------------- alignment
+
+@dataclass(frozen=True)
+class GpsSpeeds:
+    """A mission's GPS speeds on its 1 Hz grid (``build_frames``), the input of :func:`align`.
+
+    t_s: UTC epoch seconds; speed_mps: the GPS speed used (``sog_mps`` where there, else
+    ``pos_speed_mps``), not yet shifted by the lag; sog_mps: the receiver's speed over ground (NaN
+    where none); pos_speed_mps: the central difference of the (unlagged) positions; has_fix: bool.
+    """
+
+    t_s: np.ndarray
+    speed_mps: np.ndarray
+    sog_mps: np.ndarray
+    pos_speed_mps: np.ndarray
+    has_fix: np.ndarray
+
+
+@dataclass(frozen=True)
+class CanTiming:
+    """What a mission's CAN log offers for finding its clock, the input of :func:`align`.
+
+    t_log_s / speed_mps: wheel-based (else vehicle) speed samples on logger time, None where the log
+    has no speed; speed_input: the model input they come from; median_t_log_s: median logger time of
+    every CAN sample (None without samples; > 1e8 s means the logger stamps UTC epoch seconds);
+    gnss_t_log_s / gnss_utc_s: the logger's own GNSS time pairs (None or empty where none);
+    start_utc_s: the log header's start time, epoch s; rolling_radius_note: how wheel rpm became
+    speed, where the vehicle has no rolling radius.
+    """
+
+    t_log_s: np.ndarray | None
+    speed_mps: np.ndarray | None
+    speed_input: str | None
+    median_t_log_s: float | None
+    gnss_t_log_s: np.ndarray | None = None
+    gnss_utc_s: np.ndarray | None = None
+    start_utc_s: float | None = None
+    rolling_radius_note: str | None = None
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """How a mission's clocks were aligned (:func:`align`): the CAN logger clock
+    (``t_utc = can_clock_offset_s + t_log / can_clock_drift``) and the GPS speed lag.
+
+    gps_lag_method: "config" (mission.toml), "default" (absent, or "auto" with nothing to estimate it
+    from, see gps_lag_note), "auto" (against CAN speed on an independently known CAN clock) or
+    "auto-positions" (speed over ground against the speed from positions); gps_lag_stderr_s,
+    gps_lag_confidence, gps_lag_residual_mps: of the estimate (:class:`LagFit`), None where not
+    estimated. clock_method: :class:`ClockFit` methods ("none" without CAN or where CAN could not be
+    aligned, see can_note); can_clock_offset_s / can_clock_drift / clock_residual_s: None where
+    unknown; clock_details: the fit's diagnostics (plain JSON values). can_speed_input: the CAN
+    input whose speed was correlated.
+    """
+
+    gps_lag_s: float
+    gps_lag_method: str
+    gps_lag_note: str | None = None
+    gps_lag_stderr_s: float | None = None
+    gps_lag_confidence: float | None = None
+    gps_lag_residual_mps: float | None = None
+    can_clock_offset_s: float | None = None
+    can_clock_drift: float | None = None
+    clock_residual_s: float | None = None
+    clock_confidence: float = 0.0
+    clock_method: str = "none"
+    clock_details: dict = field(default_factory=dict)
+    can_speed_input: str | None = None
+    rolling_radius_note: str | None = None
+    can_note: str | None = None
+
+    @property
+    def can_aligned(self) -> bool:
+        """True where the CAN log has a usable clock (its samples can be put on UTC)."""
+        return self.clock_method != "none" and self.can_clock_offset_s is not None
+
+    def as_dict(self) -> dict:
+        """Plain dict (JSON values) in the frames stage's ``info`` order; the two notes only where set."""
+        d = {k: getattr(self, k) for k in ("rolling_radius_note", "can_note") if getattr(self, k) is not None}
+        d.update({k: getattr(self, k) for k in ALIGNMENT_COLUMNS if k not in ("rolling_radius_note", "can_note")})
+        d["clock_details"] = dict(self.clock_details)
+        return d
+
+    def to_row(self) -> pl.DataFrame:
+        """One-row polars table (columns ``ALIGNMENT_COLUMNS``, ``clock_details`` as JSON text)."""
+        row = {k: [getattr(self, k)] for k in ALIGNMENT_COLUMNS}
+        row["clock_details"] = [json.dumps(self.clock_details, sort_keys=True, default=str)]
+        return pl.DataFrame(row, schema=ALIGNMENT_COLUMNS)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Alignment:
+        """From :meth:`as_dict` or a :meth:`to_row` row (or a frames ``info`` dict: other keys are
+        ignored)."""
+        kw = {k: d[k] for k in ALIGNMENT_COLUMNS if k in d}
+        if isinstance(kw.get("clock_details"), str):
+            kw["clock_details"] = json.loads(kw["clock_details"])
+        return cls(**kw)
+
+
+# Alignment.to_row() schema, in field order
+ALIGNMENT_COLUMNS = {
+    "gps_lag_s": pl.Float64, "gps_lag_method": pl.String, "gps_lag_note": pl.String,
+    "gps_lag_stderr_s": pl.Float64, "gps_lag_confidence": pl.Float64, "gps_lag_residual_mps": pl.Float64,
+    "can_clock_offset_s": pl.Float64, "can_clock_drift": pl.Float64, "clock_residual_s": pl.Float64,
+    "clock_confidence": pl.Float64, "clock_method": pl.String, "clock_details": pl.String,
+    "can_speed_input": pl.String, "rolling_radius_note": pl.String, "can_note": pl.String,
+}
+MIN_LAG_CONFIDENCE = 0.2  # a lag estimate below this confidence is not used (default lag instead)
+
+
+def align(gps: GpsSpeeds, can: CanTiming | None, *, gps_lag_s: float, gps_lag_source: str,
+          clock_offset_s: float | None = None, clock_drift: float | None = None) -> Alignment:
+    """Decide the CAN logger clock and the GPS lag of a mission (module docstring conventions).
+
+    ``gps_lag_s`` / ``gps_lag_source`` ("config" | "default" | "auto"): mission.toml's lag and
+    where it came from; with "auto" the lag is estimated and ``gps_lag_s`` is the fallback.
+    ``clock_offset_s`` / ``clock_drift``: mission.toml ``[can]`` values (None = "auto").
+    ``can``: None for a mission without CAN model inputs.
+
+    The CAN clock, first that applies: offset and drift both configured ("config"); the logger's
+    GNSS time pairs (:func:`fit_clock_pairs`); CAN speed against GPS speed (:func:`estimate_clock`,
+    which sees offset + lag together, so the lag is subtracted); the log header's start time
+    ("header"); logger stamps that are UTC epoch seconds ("logger-epoch"). With "auto", the lag:
+    against CAN speed where the clock is known independently of the GPS speed (:func:`estimate_lag`,
+    "auto"); else speed over ground against the speed from positions ("auto-positions"); else the
+    fallback, with a note.
+    """
+    if gps_lag_source not in GPS_LAG_SOURCES:
+        raise ValueError(f"unknown gps_lag_source {gps_lag_source!r}; one of {GPS_LAG_SOURCES}")
+    auto = gps_lag_source == "auto"
+    lag = _LagChoice(gps_lag_s, "config" if gps_lag_source == "config" else "default")
+    pos_fit = _lag_from_positions(gps) if auto else None
+    if can is None:
+        if auto and pos_fit is not None:
+            lag.use(pos_fit, "auto-positions", "no CAN speed: the lag from speed over ground against speed from positions")
+        elif auto:
+            lag.note = "gps_lag_s = auto needs CAN speed or speed over ground with positions; default used"
+        return _alignment(lag, ClockFit(np.nan, np.nan, np.nan, 0.0, "none", {}), None)
+    ok_gps = gps.has_fix & np.isfinite(gps.speed_mps)
+    gps_t, gps_v = gps.t_s[ok_gps], gps.speed_mps[ok_gps]
+    clock, independent = _can_clock(can, gps_t, gps_v, clock_offset_s, clock_drift)
+    if not independent and clock.method != "none":
+        if auto and pos_fit is not None:
+            lag.use(pos_fit, "auto-positions", "CAN clock found from speed correlation; the lag from speed over "
+                    "ground against speed from positions")
+        elif auto:
+            lag.note = ("gps_lag_s = auto but the CAN clock was estimated from the same speeds and "
+                        "the positions could not give the lag: default lag used")
+        # CAN aligned to GPS speed => true logger offset = offset - lag
+        clock = ClockFit(clock.offset_s - lag.lag_s, clock.drift, clock.residual_s, clock.confidence,
+                         clock.method, {**clock.details, "offset_vs_gps_speed_s": clock.offset_s})
+    can_note = None
+    if clock.method == "none" or not np.isfinite(clock.offset_s):
+        can_note = "CAN could not be aligned to UTC: " + str(clock.details.get("reason", ""))
+    elif auto and independent and can.t_log_s is not None:
+        fit = estimate_lag(to_utc(can.t_log_s, clock.offset_s, clock.drift), can.speed_mps, gps_t, gps_v)
+        if np.isfinite(fit.lag_s) and fit.confidence >= MIN_LAG_CONFIDENCE:
+            lag.use(fit, "auto")
+        else:
+            lag.fit, lag.note = fit, f"lag estimate not trusted ({fit}); default used"
+    return _alignment(lag, clock, can, can_note)
+
+
+@dataclass
+class _LagChoice:
+    """The GPS lag being decided by :func:`align` (mutable while deciding)."""
+
+    lag_s: float
+    method: str
+    note: str | None = None
+    fit: LagFit | None = None
+
+    def use(self, fit: LagFit, method: str, note: str | None = None) -> None:
+        self.lag_s, self.method, self.fit = fit.lag_s, method, fit
+        if note is not None:
+            self.note = note
+
+
+def _lag_from_positions(gps: GpsSpeeds) -> LagFit | None:
+    """GPS lag from the receiver itself: speed over ground against the speed from the (unlagged)
+    positions, whose central difference is centred on t. None unless >= 60 s of both and trusted."""
+    use_sog = np.isfinite(gps.sog_mps)
+    if use_sog.sum() < 60:
+        return None
+    okp = use_sog & np.isfinite(gps.pos_speed_mps) & gps.has_fix
+    if okp.sum() < 60:
+        return None
+    t = gps.t_s[okp]
+    fit = estimate_lag(t, gps.pos_speed_mps[okp], t, gps.sog_mps[okp], min_speed_mps=1.0)
+    return fit if np.isfinite(fit.lag_s) and fit.confidence >= MIN_LAG_CONFIDENCE else None
+
+
+def _can_clock(can: CanTiming, gps_t, gps_v, offset_s, drift) -> tuple[ClockFit, bool]:
+    """The CAN logger clock (first method that applies, :func:`align`), and whether it is known
+    independently of the GPS speed (False for the speed correlation: it measures offset + lag)."""
+    if offset_s is not None and drift is not None:
+        return ClockFit(offset_s, drift, 0.0, 1.0, "config", {}), True
+    if can.gnss_t_log_s is not None and len(can.gnss_t_log_s) > 0:
+        return fit_clock_pairs(can.gnss_t_log_s, can.gnss_utc_s, drift=drift, offset_s=offset_s), True
+    if can.t_log_s is not None:
+        prior = None
+        if can.start_utc_s is not None:
+            prior = can.start_utc_s
+        elif np.median(can.t_log_s) > 1e8:
+            prior = 0.0
+        return estimate_clock(can.t_log_s, can.speed_mps, gps_t, gps_v, drift=drift, offset_prior_s=prior,
+                              search_s=None if prior is None else 120.0), False
+    if can.start_utc_s is not None:
+        return ClockFit(can.start_utc_s, drift or 1.0, np.nan, 0.5, "header", {}), True
+    if can.median_t_log_s is not None and can.median_t_log_s > 1e8:
+        return ClockFit(0.0, drift or 1.0, np.nan, 0.5, "logger-epoch", {}), True
+    return ClockFit(np.nan, np.nan, np.nan, 0.0, "none", {}), True
+
+
+def _finite_or_none(x) -> float | None:
+    return None if not np.isfinite(x) else float(x)
+
+
+def _alignment(lag: _LagChoice, clock: ClockFit, can: CanTiming | None, can_note: str | None = None) -> Alignment:
+    fit = lag.fit
+    return Alignment(
+        gps_lag_s=float(lag.lag_s), gps_lag_method=lag.method, gps_lag_note=lag.note,
+        gps_lag_stderr_s=None if fit is None else plain(fit.stderr_s),
+        gps_lag_confidence=None if fit is None else plain(fit.confidence),
+        gps_lag_residual_mps=None if fit is None else plain(fit.residual_mps),
+        can_clock_offset_s=_finite_or_none(clock.offset_s),
+        can_clock_drift=_finite_or_none(clock.drift),
+        clock_residual_s=_finite_or_none(clock.residual_s),
+        clock_confidence=float(clock.confidence), clock_method=clock.method,
+        clock_details=plain({k: v for k, v in clock.details.items() if k != "windows"}),
+        can_speed_input=None if can is None else can.speed_input,
+        rolling_radius_note=None if can is None else can.rolling_radius_note,
+        can_note=can_note,
+    )
+
+
+def plain(x):
+    """numpy scalars -> Python scalars, tuples -> lists, recursively (for JSON / Dagster metadata)."""
+    if isinstance(x, dict):
+        return {k: plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [plain(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x

@@ -1,15 +1,16 @@
 """``mission.toml``: a mission's vehicle and options (CONTRACT.md §3), parsed and validated.
 
-Defaults (used where the key is absent) follow the thesis: GPS lag 2 s (Sec. 4.3.9), elevation
-filter 5 s, cone index 4137 kPa (paved road, 600 psi), VTI fine-grained motion resistance,
-HDOP limit 2.5, no drawbar, standard atmosphere (15 °C, 101.325 kPa).
+Defaults (used where the key is absent) are the field defaults of ``MissionConfig`` and
+``Atmosphere``, written once there (``MISSION_DEFAULTS`` / ``ATMOSPHERE_DEFAULTS`` read them); they
+follow the thesis: GPS lag (Sec. 4.3.9), elevation filter, cone index of a paved road (600 psi), VTI
+fine-grained motion resistance, HDOP limit, no drawbar, standard atmosphere.
 """
 from __future__ import annotations
 
 import datetime as dt
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from mobility.vehicles import Vehicle, load_vehicle
 
 ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 STEP_CONVENTIONS = ("thesis", "fastsim")
+GPS_LAG_SOURCES = ("config", "default", "auto")
 
 KNOWN_KEYS = {
     "vehicle", "site", "date", "gps_lag_s", "elevation_filter_s", "ci_kpa", "motion_resistance",
@@ -48,7 +50,7 @@ def split_partition_key(key: str) -> tuple[str, str]:
 
 @dataclass(frozen=True)
 class Atmosphere:
-    pressure_kpa: float = 101.325
+    pressure_kpa: float = 101.325  # standard atmosphere
     temperature_c: float = 15.0
     air_density_kg_m3: float | None = None  # given directly instead of P, T
 
@@ -59,9 +61,10 @@ class MissionConfig:
     vehicle_ref: str
     site: str | None = None
     date: dt.date | None = None
-    gps_lag_s: float | None = 2.0  # None = "auto"
-    elevation_filter_s: float = 5.0
-    ci_kpa: float = 4137.0
+    gps_lag_s: float = 2.0  # s, Sec. 4.3.9; the lag used, and the fallback when "auto" finds none
+    gps_lag_source: str = "default"  # "config" (given), "default" (absent) or "auto" (estimate it)
+    elevation_filter_s: float = 5.0  # s, running mean of the height (Sec. 4.3.10)
+    ci_kpa: float = 4137.0  # paved road, 600 psi
     soil: str = "fine"
     motion_resistance: str = "vti-fine"
     hdop_max: float = 2.5
@@ -73,7 +76,14 @@ class MissionConfig:
     step: str = "thesis"
     allow_no_checksum: bool = False
     gap_split_s: float = 5.0
-    raw: dict[str, Any] = field(default_factory=dict)
+
+
+def _field_defaults(cls) -> dict[str, Any]:
+    return {f.name: f.default for f in fields(cls) if f.default is not MISSING}
+
+
+MISSION_DEFAULTS = _field_defaults(MissionConfig)
+ATMOSPHERE_DEFAULTS = _field_defaults(Atmosphere)
 
 
 def _float(src, d, key, default, positive=False):
@@ -89,6 +99,7 @@ def _float(src, d, key, default, positive=False):
 
 def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig:
     """Validate a parsed mission.toml table."""
+    D, A = MISSION_DEFAULTS, ATMOSPHERE_DEFAULTS
     unknown = sorted(set(d) - KNOWN_KEYS)
     if unknown:
         raise InputError(src, f"unknown key(s) {unknown}; known keys: {sorted(KNOWN_KEYS)}")
@@ -109,37 +120,39 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
         date = date.date()
     elif date is not None and not isinstance(date, dt.date):
         raise InputError(src, f"'date' must be YYYY-MM-DD, got {date!r}")
-    lag = d.get("gps_lag_s", 2.0)
+    lag = d.get("gps_lag_s", D["gps_lag_s"])
     if lag == "auto":
-        lag = None
+        lag, lag_source = D["gps_lag_s"], "auto"
     elif isinstance(lag, bool) or not isinstance(lag, int | float):
         raise InputError(src, f"'gps_lag_s' must be a number of seconds or \"auto\", got {lag!r}")
-    mr = d.get("motion_resistance", "vti-fine")
+    else:
+        lag_source = "config" if "gps_lag_s" in d else "default"
+    mr = d.get("motion_resistance", D["motion_resistance"])
     if mr not in MR_MODELS:
         raise InputError(src, f"'motion_resistance' must be one of {tuple(MR_MODELS)}, got {mr!r}")
-    step = d.get("step", "thesis")
+    step = d.get("step", D["step"])
     if step not in STEP_CONVENTIONS:
         raise InputError(src, f"'step' must be one of {STEP_CONVENTIONS}, got {step!r}")
-    soil = d.get("soil", "fine")
+    soil = d.get("soil", D["soil"])
     if soil not in ("fine", "coarse"):
         raise InputError(src, f"'soil' must be \"fine\" or \"coarse\", got {soil!r}")
     atm = d.get("atmosphere", {}) or {}
     if not isinstance(atm, dict):
         raise InputError(src, "'atmosphere' must be a table")
     atmosphere = Atmosphere(
-        pressure_kpa=_float(src, atm, "pressure_kpa", 101.325, positive=True),
-        temperature_c=_float(src, atm, "temperature_c", 15.0),
-        air_density_kg_m3=_float(src, atm, "air_density_kg_m3", None, positive=True),
+        pressure_kpa=_float(src, atm, "pressure_kpa", A["pressure_kpa"], positive=True),
+        temperature_c=_float(src, atm, "temperature_c", A["temperature_c"]),
+        air_density_kg_m3=_float(src, atm, "air_density_kg_m3", A["air_density_kg_m3"], positive=True),
     )
     can = d.get("can", {}) or {}
     if not isinstance(can, dict):
         raise InputError(src, "'can' must be a table")
-    drawbar = d.get("drawbar_n", 0.0)
+    drawbar = d.get("drawbar_n", D["drawbar_n"])
     if isinstance(drawbar, str):  # a CAN signal "Message.Signal" giving the drawbar load in N
         if "drawbar_n" in can and can["drawbar_n"] != drawbar:
             raise InputError(src, "'drawbar_n' names a CAN signal and [can] drawbar_n names another")
         can = {**can, "drawbar_n": drawbar}
-        d = {**d, "drawbar_n": 0.0}
+        d = {**d, "drawbar_n": D["drawbar_n"]}
     site = d.get("site")
     if site is not None and not isinstance(site, str):
         raise InputError(src, f"'site' must be a string, got {site!r}")
@@ -148,21 +161,21 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
         vehicle_ref=vref if isinstance(vref, str) else str(vref.get("base", vref.get("id", "inline"))),
         site=site,
         date=date,
-        gps_lag_s=None if lag is None else float(lag),
-        elevation_filter_s=_float(src, d, "elevation_filter_s", 5.0, positive=True),
-        ci_kpa=_float(src, d, "ci_kpa", 4137.0, positive=True),
+        gps_lag_s=float(lag),
+        gps_lag_source=lag_source,
+        elevation_filter_s=_float(src, d, "elevation_filter_s", D["elevation_filter_s"], positive=True),
+        ci_kpa=_float(src, d, "ci_kpa", D["ci_kpa"], positive=True),
         soil=soil,
         motion_resistance=mr,
-        hdop_max=_float(src, d, "hdop_max", 2.5, positive=True),
-        min_sats=int(_float(src, d, "min_sats", 4)),
-        drawbar_n=_float(src, d, "drawbar_n", 0.0),
-        drawbar_angle_deg=_float(src, d, "drawbar_angle_deg", 0.0),
+        hdop_max=_float(src, d, "hdop_max", D["hdop_max"], positive=True),
+        min_sats=int(_float(src, d, "min_sats", D["min_sats"])),
+        drawbar_n=_float(src, d, "drawbar_n", D["drawbar_n"]),
+        drawbar_angle_deg=_float(src, d, "drawbar_angle_deg", D["drawbar_angle_deg"]),
         atmosphere=atmosphere,
         can=can,
         step=step,
-        allow_no_checksum=bool(d.get("allow_no_checksum", False)),
-        gap_split_s=_float(src, d, "gap_split_s", 5.0, positive=True),
-        raw=d,
+        allow_no_checksum=bool(d.get("allow_no_checksum", D["allow_no_checksum"])),
+        gap_split_s=_float(src, d, "gap_split_s", D["gap_split_s"], positive=True),
     )
 
 

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 import polars as pl
 
+from mobility.clock import Alignment
 from mobility.drive_metrics import drive_metrics
 from mobility.schemas import DUTY_CYCLE, EXCEEDANCE, MISSION_SUMMARY, conform, empty
 
@@ -156,7 +157,8 @@ def _num(v) -> float | None:
     return None if v is None else float(v)
 
 
-def mission_summary(frames: pl.DataFrame, power: pl.DataFrame, cfg, info: dict | None = None) -> pl.DataFrame:
+def mission_summary(frames: pl.DataFrame, power: pl.DataFrame, cfg,
+                    alignment: Alignment | None = None) -> pl.DataFrame:
     """One MISSION_SUMMARY row (CONTRACT §5). Which seconds count, column by column:
 
     - time is counted by :func:`sample_seconds` (rows with a GPS speed, each standing for the time
@@ -179,10 +181,9 @@ def mission_summary(frames: pl.DataFrame, power: pl.DataFrame, cfg, info: dict |
       potential-energy term are the trapezoid ½(dh/dt_i + dh/dt_{i+1})·Δt of the smoothed ``dhdt_mps`` (Eq. 9's 5 s running mean; raw
       GPS altitude noise would dominate Σ a_i), null dh/dt = flat.
     - median_hdop, share_hdop_over_max (HDOP > cfg.hdop_max): over frame seconds with an HDOP.
-    - gps_lag_s, can_clock_offset_s, can_clock_drift: from ``info`` (the frames stage's estimates);
-      gps_lag_s falls back to cfg.gps_lag_s.
+    - gps_lag_s, can_clock_offset_s, can_clock_drift: from ``alignment`` (the frames stage's
+      :class:`mobility.clock.Alignment`); without one, gps_lag_s is cfg.gps_lag_s and the clock null.
     """
-    info = info or {}
     n_frames = frames.height
     ws = sample_seconds(frames)
     fw = frames.select("utc", "moving").join(ws, on="utc", how="inner") if n_frames else None
@@ -249,8 +250,8 @@ def mission_summary(frames: pl.DataFrame, power: pl.DataFrame, cfg, info: dict |
         "idle_share": dm["idle_share"],
         "median_hdop": float(np.median(hd)) if hd.size else math.nan,
         "share_hdop_over_max": float((hd > cfg.hdop_max).mean()) if hd.size else math.nan,
-        "gps_lag_s": _num(info.get("gps_lag_s", getattr(cfg, "gps_lag_s", None))),
-        "can_clock_offset_s": _num(info.get("can_clock_offset_s")),
-        "can_clock_drift": _num(info.get("can_clock_drift")),
+        "gps_lag_s": _num(alignment.gps_lag_s if alignment is not None else getattr(cfg, "gps_lag_s", None)),
+        "can_clock_offset_s": _num(alignment.can_clock_offset_s if alignment is not None else None),
+        "can_clock_drift": _num(alignment.can_clock_drift if alignment is not None else None),
     }
     return conform(pl.DataFrame([row], schema=MISSION_SUMMARY), MISSION_SUMMARY, "mission_summary")

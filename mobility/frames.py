@@ -6,7 +6,7 @@ into the ``frames_1hz`` table (mobility.schemas.FRAMES_1HZ, plus extras). Decisi
 1. **Receiver**: if several ``source_file`` values overlap in time, the file with the most valid
    epochs is kept, then (greedily, by valid epochs) every other file that overlaps no kept file
    (a receiver's log split in consecutive files stays whole). The others are listed in
-   ``info["receivers_dropped"]``.
+   ``info["receivers_dropped"]`` (:class:`AlignedFrames`).
 2. **Reduction to 1 Hz** (UTC second t): *mean over the centred second* — epochs in
    (t − 0.5, t + 0.5) weigh 1, epochs exactly on t ± 0.5 weigh ½ in each of the two seconds (so
    2, 5 and 10 Hz receivers with epochs on the tenths give a mean centred on t, and a 1 Hz receiver
@@ -40,6 +40,13 @@ into the ``frames_1hz`` table (mobility.schemas.FRAMES_1HZ, plus extras). Decisi
    engaged for the whole second, brake on if on at any sample of the second (the seconds used for
    validation are then conservative). Gear: from the bus (median of the second) or inferred from
    engine rpm / wheel rpm against ratio × final drive (nearest within 10 %, wheel speed > 1 m/s).
+
+In code, ``build_frames`` runs these steps, one function each: ``valid_epochs``,
+``select_receivers``, ``heights_and_projection``, ``reduce_to_1hz``, ``second_grid`` (the 1 Hz
+rows and segments), ``gps_speeds``, ``can_timing``, :func:`mobility.clock.align` (the CAN clock
+and the GPS lag, an :class:`~mobility.clock.Alignment`), ``kinematics`` (speed, acceleration,
+dh/dt: the step a smoother replaces), ``track`` (moving, grade, heading, turning radius),
+``quality_flags``, ``can_to_1hz`` and ``assemble``; it returns :class:`AlignedFrames`.
 """
 from __future__ import annotations
 
@@ -52,7 +59,7 @@ import numpy as np
 import polars as pl
 from pyproj import Transformer
 
-from mobility.clock import ClockFit, estimate_clock, estimate_lag, fit_clock_pairs, to_utc
+from mobility.clock import Alignment, CanTiming, GpsSpeeds, align, plain
 from mobility.config import MissionConfig
 from mobility.errors import InputError
 from mobility.schemas import FRAMES_1HZ, conform
@@ -63,16 +70,9 @@ V_OFF_MPS = 0.2  # off below 0.2 m/s
 TURN_SPACING_M = 10.0  # three-point method: points at least 10 m apart along the track
 TURN_SPACING_S = 2.0  # ... and at least 2 s of travel apart
 TURN_MAX_SPAN_S = 60  # ... and at most 60 s away
-DEFAULT_LAG_S = 2.0  # Bozdech 2011, Sec. 4.3.9
 EARTH_R_M = 6371000.0
 CAN_INPUTS = ("engine_speed_rpm", "engine_torque_nm", "wheel_speed_rpm", "wheel_speed_mps",
               "vehicle_speed_mps", "clutch_engaged", "brake_on", "gear", "drawbar_n")
-
-
-@dataclass
-class FramesResult:
-    frames: pl.DataFrame
-    info: dict = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- projection
@@ -319,10 +319,11 @@ def _can_speed_samples(can: pl.DataFrame, radius_m: float | None):
     return s["t_log_s"].to_numpy(), s["value"].to_numpy(), src
 
 
-def can_to_1hz(can: pl.DataFrame, clock: ClockFit, vehicle, radius_m: float | None) -> pl.DataFrame:
-    """Map logger time to UTC and average each input over [t − 0.5 s, t + 0.5 s) (Appendix B)."""
+def can_to_1hz(can: pl.DataFrame, offset_s: float, drift: float, vehicle, radius_m: float | None) -> pl.DataFrame:
+    """Map logger time to UTC (``t_utc = offset_s + t_log / drift``, :mod:`mobility.clock`) and
+    average each input over [t − 0.5 s, t + 0.5 s) (Appendix B)."""
     c = can.with_columns(
-        (pl.lit(clock.offset_s) + pl.col("t_log_s") / clock.drift + 0.5).floor().cast(pl.Int64).alias("sec"))
+        (pl.lit(offset_s) + pl.col("t_log_s") / drift + 0.5).floor().cast(pl.Int64).alias("sec"))
     agg = c.group_by(["sec", "input"]).agg(
         pl.col("value").mean().alias("mean"), pl.col("value").min().alias("min"),
         pl.col("value").max().alias("max"), pl.col("value").median().alias("median"))
@@ -393,12 +394,11 @@ def _cfg_num(cfg: MissionConfig, key: str):
     return float(v)
 
 
-# --------------------------------------------------------------------------- main
+# --------------------------------------------------------------------------- the steps
 
-def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFrame | None = None,
-                 gnss_pairs: pl.DataFrame | None = None,
-                 can_start_utc: datetime | None = None) -> FramesResult:
-    """The ``frames_1hz`` table of a mission (see the module docstring for every decision)."""
+def valid_epochs(fixes: pl.DataFrame) -> pl.DataFrame:
+    """The ``gps_fixes`` rows with a UTC time, every optional column present, ``_t`` (epoch s) and
+    ``_valid`` (a fix with a position); an error if there is no valid fix at all."""
     src_name = "gps_fixes"
     if fixes is None or fixes.height == 0:
         raise InputError(src_name, "no GPS epochs: the mission has no gps_fixes rows")
@@ -421,26 +421,51 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
     if f.filter(pl.col("_valid")).height == 0:
         raise InputError(src_name, f"no valid GPS fix among {fixes.height} epochs "
                                    "(all have GGA fix_quality 0, RMC status V, or no position)")
-    f, kept, dropped = select_receivers(f)
-    # height: HAE, else MSL + geoid separation, else MSL
+    return f
+
+
+def heights_and_projection(f: pl.DataFrame) -> tuple[pl.DataFrame, int, bool]:
+    """Height ``_h`` (HAE, else MSL + geoid separation, else MSL) and UTM ``x_m``/``y_m`` in the zone
+    of the centre of the valid fixes' bounding box. Returns (epochs, EPSG code, any valid HAE)."""
     f = f.with_columns(pl.coalesce(pl.col("alt_hae_m"), pl.col("alt_msl_m") + pl.col("geoid_sep_m"),
                                    pl.col("alt_msl_m")).alias("_h"))
-    n_hae = f.filter(pl.col("_valid") & pl.col("alt_hae_m").is_not_null()).height
+    has_hae = f.filter(pl.col("_valid") & pl.col("alt_hae_m").is_not_null()).height > 0
     fv = f.filter(pl.col("_valid"))
-    lat_c = 0.5 * (fv["lat_deg"].min() + fv["lat_deg"].max())
-    lon_c = 0.5 * (fv["lon_deg"].min() + fv["lon_deg"].max())
-    epsg = utm_epsg(lat_c, lon_c)
-    lat = f["lat_deg"].fill_null(np.nan).to_numpy()
-    lon = f["lon_deg"].fill_null(np.nan).to_numpy()
-    x, y = project(lat, lon, epsg)
-    f = f.with_columns(pl.Series("x_m", x), pl.Series("y_m", y))
-    tt = np.unique(f.filter(pl.col("_valid"))["_t"].to_numpy())
-    rate = float(1.0 / np.median(np.diff(tt))) if len(tt) > 1 else float("nan")
+    epsg = utm_epsg(0.5 * (fv["lat_deg"].min() + fv["lat_deg"].max()),
+                    0.5 * (fv["lon_deg"].min() + fv["lon_deg"].max()))
+    x, y = project(f["lat_deg"].fill_null(np.nan).to_numpy(), f["lon_deg"].fill_null(np.nan).to_numpy(), epsg)
+    return f.with_columns(pl.Series("x_m", x), pl.Series("y_m", y)), epsg, has_hae
 
-    r = reduce_to_1hz(f)
-    # segments over seconds with a fix
+
+def receiver_rate_hz(f: pl.DataFrame) -> float:
+    """Epoch rate of the kept receivers: 1 / median spacing of the valid epochs (NaN for one epoch)."""
+    tt = np.unique(f.filter(pl.col("_valid"))["_t"].to_numpy())
+    return float(1.0 / np.median(np.diff(tt))) if len(tt) > 1 else float("nan")
+
+
+@dataclass(frozen=True)
+class SecondGrid:
+    """The 1 Hz rows of a mission (module docstring, step 3): every second of each segment plus
+    seconds with no-fix epochs outside segments. ``table`` holds the 1 Hz reduction joined on
+    ``sec``; ``t_s`` (float s), ``seg`` (-1 outside segments), ``has_fix``, ``has_epoch`` per row."""
+
+    table: pl.DataFrame
+    t_s: np.ndarray
+    seg: np.ndarray
+    has_fix: np.ndarray
+    has_epoch: np.ndarray
+    n_segments: int
+
+    def arr(self, c: str) -> np.ndarray:
+        """A column as a float array, null -> NaN."""
+        return self.table[c].cast(pl.Float64).fill_null(np.nan).to_numpy()
+
+
+def second_grid(r: pl.DataFrame, gap_split_s: float) -> SecondGrid:
+    """Segments over the seconds with a fix (a gap > ``gap_split_s`` starts a new one) and the row
+    grid, from the 1 Hz reduction ``r`` (:func:`reduce_to_1hz`)."""
     fx = r.filter(pl.col("has_fix")).select("sec")["sec"].to_numpy()
-    brk = np.concatenate([[True], np.diff(fx) > cfg.gap_split_s])
+    brk = np.concatenate([[True], np.diff(fx) > gap_split_s])
     starts = fx[brk]
     ends = np.concatenate([fx[np.flatnonzero(brk)[1:] - 1], [fx[-1]]])
     grid = np.concatenate([np.arange(a, b + 1) for a, b in zip(starts, ends)])
@@ -449,219 +474,234 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
     allsec = pl.DataFrame({"sec": r["sec"]})
     rows = rows.join(allsec, on="sec", how="full", coalesce=True).sort("sec")
     d = rows.join(r, on="sec", how="left")
-    n = d.height
-    t_s = d["sec"].to_numpy().astype(float)
-    seg = d["segment"].fill_null(-1).to_numpy()
-    has_fix = d["has_fix"].fill_null(False).to_numpy()
-    has_epoch = d["n_all"].fill_null(0).to_numpy() > 0
+    return SecondGrid(d, d["sec"].to_numpy().astype(float), d["segment"].fill_null(-1).to_numpy(),
+                      d["has_fix"].fill_null(False).to_numpy(), d["n_all"].fill_null(0).to_numpy() > 0,
+                      int(len(starts)))
 
-    def arr(c):
-        return d[c].cast(pl.Float64).fill_null(np.nan).to_numpy()
 
-    X, Y, H = arr("x_m"), arr("y_m"), arr("_h")
-    sog = arr("speed_mps")
+def gps_speeds(g: SecondGrid) -> tuple[GpsSpeeds, np.ndarray]:
+    """GPS speed per second before the lag: the receiver's SOG (``speed_source`` "sog") or, where
+    SOG is missing, the central difference of positions ("positions"), distances divided by the UTM
+    scale factor. Returns the speeds and the ``speed_source`` labels."""
+    X, Y = g.arr("x_m"), g.arr("y_m")
+    sog = g.arr("speed_mps")
     k = _utm_scale(np.where(np.isfinite(X), X, 500000.0))
-    # speed from positions (central difference of the displacement)
-    p, q = _neighbours(np.isfinite(X), seg)
+    p, q = _neighbours(np.isfinite(X), g.seg)
     ok = np.isfinite(X) & (p >= 0) & (q >= 0)
-    v_pos = np.full(n, np.nan)
+    v_pos = np.full(len(X), np.nan)
     v_pos[ok] = (np.hypot(X[q[ok]] - X[p[ok]], Y[q[ok]] - Y[p[ok]]) / k[ok]
-                 / (t_s[q[ok]] - t_s[p[ok]]))
+                 / (g.t_s[q[ok]] - g.t_s[p[ok]]))
     use_sog = np.isfinite(sog)
     v_raw = np.where(use_sog, sog, v_pos)
-    speed_source = np.where(use_sog, "sog", np.where(np.isfinite(v_pos), "positions", None))
+    source = np.where(use_sog, "sog", np.where(np.isfinite(v_pos), "positions", None))
+    return GpsSpeeds(g.t_s, v_raw, sog, v_pos, g.has_fix), source
 
-    info: dict = {
-        "reduction": REDUCTION, "receiver_rate_hz": rate, "receiver_source_files": kept,
-        "receivers_dropped": dropped, "utm_epsg": epsg, "gap_split_s": cfg.gap_split_s,
-        "height": "hae" if n_hae else "msl (no HAE or geoid separation)",
-        "moving_thresholds_mps": (V_ON_MPS, V_OFF_MPS),
-    }
 
-    # ---- CAN clock and GPS lag
-    lag_cfg_given = "gps_lag_s" in (cfg.raw or {}) and cfg.gps_lag_s is not None
-    lag = cfg.gps_lag_s if cfg.gps_lag_s is not None else DEFAULT_LAG_S
-    lag_method = "config" if lag_cfg_given else "default"
-    lag_note = None
-    lag_fit = None
-    clock = ClockFit(np.nan, np.nan, np.nan, 0.0, "none", {})
-    # GPS lag from the receiver itself: speed over ground against the speed from the (unlagged)
-    # positions, central difference (x(t+1) - x(t-1)) / 2 which is centred on t. Used for
-    # gps_lag_s = "auto" when no independently clocked CAN speed is there to compare with.
-    pos_lag_fit = None
-    if cfg.gps_lag_s is None and use_sog.sum() >= 60:
-        okp = use_sog & np.isfinite(v_pos) & has_fix
-        if okp.sum() >= 60:
-            pos_lag_fit = estimate_lag(t_s[okp], v_pos[okp], t_s[okp], sog[okp], min_speed_mps=1.0)
-            if not (np.isfinite(pos_lag_fit.lag_s) and pos_lag_fit.confidence >= 0.2):
-                pos_lag_fit = None
-    can1 = None
-    can_t = can_v = can_src = None
-    if can_inputs is not None and can_inputs.height > 0:
-        missc = [c for c in ("t_log_s", "input", "value") if c not in can_inputs.columns]
-        if missc:
-            raise InputError("can inputs", f"missing columns {missc}")
-        can = can_inputs.select(pl.col("t_log_s").cast(pl.Float64), pl.col("input").cast(pl.String),
-                                pl.col("value").cast(pl.Float64)).drop_nulls()
-        radius = cfg.vehicle.rolling_radius_m
-        if radius is None:
-            driven = [a for a in cfg.vehicle.axles if a.driven] or list(cfg.vehicle.axles)
-            radius = driven[0].tire.diameter_m / 2 if driven else None
-            info["rolling_radius_note"] = "vehicle has no rolling_radius_m: tire diameter/2 used"
-        can_t, can_v, can_src = _can_speed_samples(can, radius)
-        off_cfg, drift_cfg = _cfg_num(cfg, "clock_offset_s"), _cfg_num(cfg, "clock_drift")
-        ok_gps = has_fix & np.isfinite(v_raw)
-        gps_t, gps_v = t_s[ok_gps], v_raw[ok_gps]
-        independent = True
-        if off_cfg is not None and drift_cfg is not None:
-            clock = ClockFit(off_cfg, drift_cfg, 0.0, 1.0, "config", {})
-        elif gnss_pairs is not None and gnss_pairs.height > 0:
-            clock = fit_clock_pairs(gnss_pairs["t_log_s"].to_numpy(), gnss_pairs["gnss_utc_s"].to_numpy(),
-                                    drift=drift_cfg, offset_s=off_cfg)
-        elif can_t is not None:
-            prior = None
-            if can_start_utc is not None:
-                prior = _epoch_s(can_start_utc)
-            elif np.median(can_t) > 1e8:
-                prior = 0.0
-            clock = estimate_clock(can_t, can_v, gps_t, gps_v, drift=drift_cfg, offset_prior_s=prior,
-                                   search_s=None if prior is None else 120.0)
-            independent = False
-            if clock.method != "none":
-                if cfg.gps_lag_s is None and pos_lag_fit is not None:
-                    lag, lag_method, lag_fit = pos_lag_fit.lag_s, "auto-positions", pos_lag_fit
-                    lag_note = ("CAN clock found from speed correlation; the lag from speed over ground "
-                                "against speed from positions")
-                elif cfg.gps_lag_s is None:
-                    lag_note = ("gps_lag_s = auto but the CAN clock was estimated from the same speeds and "
-                                "the positions could not give the lag: default lag used")
-                # CAN aligned to GPS speed => true logger offset = offset - lag
-                clock = ClockFit(clock.offset_s - lag, clock.drift, clock.residual_s, clock.confidence,
-                                 clock.method, {**clock.details, "offset_vs_gps_speed_s": clock.offset_s})
-        elif can_start_utc is not None:
-            st = _epoch_s(can_start_utc)
-            clock = ClockFit(st, drift_cfg or 1.0, np.nan, 0.5, "header", {})
-        elif can.height and np.median(can["t_log_s"].to_numpy()) > 1e8:
-            clock = ClockFit(0.0, drift_cfg or 1.0, np.nan, 0.5, "logger-epoch", {})
-        if clock.method == "none" or not np.isfinite(clock.offset_s):
-            info["can_note"] = "CAN could not be aligned to UTC: " + str(clock.details.get("reason", ""))
-        else:
-            if cfg.gps_lag_s is None and independent and can_t is not None:
-                lag_fit = estimate_lag(to_utc(can_t, clock.offset_s, clock.drift), can_v, gps_t, gps_v)
-                if np.isfinite(lag_fit.lag_s) and lag_fit.confidence >= 0.2:
-                    lag, lag_method = lag_fit.lag_s, "auto"
-                else:
-                    lag_note = f"lag estimate not trusted ({lag_fit}); default used"
-            can1 = can_to_1hz(can, clock, cfg.vehicle, radius)
-    elif cfg.gps_lag_s is None and pos_lag_fit is not None:
-        lag, lag_method, lag_fit = pos_lag_fit.lag_s, "auto-positions", pos_lag_fit
-        lag_note = "no CAN speed: the lag from speed over ground against speed from positions"
-    elif cfg.gps_lag_s is None:
-        lag_note = "gps_lag_s = auto needs CAN speed or speed over ground with positions; default used"
-    info.update({
-        "gps_lag_s": float(lag), "gps_lag_method": lag_method, "gps_lag_note": lag_note,
-        "gps_lag_stderr_s": None if lag_fit is None else lag_fit.stderr_s,
-        "gps_lag_confidence": None if lag_fit is None else lag_fit.confidence,
-        "gps_lag_residual_mps": None if lag_fit is None else lag_fit.residual_mps,
-        "can_clock_offset_s": None if not np.isfinite(clock.offset_s) else float(clock.offset_s),
-        "can_clock_drift": None if not np.isfinite(clock.drift) else float(clock.drift),
-        "clock_residual_s": None if not np.isfinite(clock.residual_s) else float(clock.residual_s),
-        "clock_confidence": float(clock.confidence), "clock_method": clock.method,
-        "clock_details": {k_: v_ for k_, v_ in clock.details.items() if k_ != "windows"},
-        "can_speed_input": can_src,
-    })
+@dataclass(frozen=True)
+class Kinematics:
+    """Speed, acceleration and height rate per second (arrays on the 1 Hz grid; NaN where unknown)."""
 
-    # ---- kinematics with the lag
-    speed = shift_series(t_s, v_raw, seg, float(lag), has_fix)
+    speed_mps: np.ndarray  # true speed v(t) = v_gps(t + lag)
+    accel_mps2: np.ndarray  # Eq. 11 on speed_mps
+    alt_filtered_m: np.ndarray  # running mean of the height
+    dhdt_mps: np.ndarray  # Eq. 11 on alt_filtered_m (0 where a log without any height has a fix)
+
+
+def kinematics(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, alt_m: np.ndarray,
+               speed_gps_mps: np.ndarray, seg: np.ndarray, has_fix: np.ndarray, *, lag_s: float,
+               elevation_filter_s: float) -> Kinematics:
+    """The finite-difference kinematics of the thesis (module docstring, step 4): speed_mps(t) =
+    v_gps(t + lag_s) (linear interpolation inside the segment, rows with a fix only), acceleration by
+    Eq. 11 of that speed, height running mean over ``elevation_filter_s`` then Eq. 11 for dh/dt; a
+    log without any height gives dh/dt = 0 (flat ground) where there is a fix. Nothing crosses a
+    segment (``seg``, -1 outside). ``x_m``/``y_m`` (UTM) are not used here; the signature is the one
+    a smoother of positions and speeds plugs into."""
+    speed = shift_series(t_s, speed_gps_mps, seg, float(lag_s), has_fix)
     accel = central_difference(t_s, speed, seg)
-    h_f = running_mean(t_s, H, seg, cfg.elevation_filter_s)
+    h_f = running_mean(t_s, alt_m, seg, elevation_filter_s)
     dhdt = central_difference(t_s, h_f, seg)
-    if not np.isfinite(H).any():  # e.g. an RMC-only log: no height at all in the mission
+    if not np.isfinite(alt_m).any():  # e.g. an RMC-only log: no height at all in the mission
         dhdt = np.where(has_fix, 0.0, np.nan)
-        info["height"] = "none: the log has no altitude; dh/dt and grade taken as 0 (flat ground)"
-    mov = moving_hysteresis(speed)
+    return Kinematics(speed, accel, h_f, dhdt)
+
+
+@dataclass(frozen=True)
+class Track:
+    """Motion state and geometry per second."""
+
+    moving: np.ndarray  # float 1/0/NaN (hysteresis on speed_mps)
+    grade: np.ndarray
+    heading_deg: np.ndarray
+    turn_radius_m: np.ndarray
+
+
+def track(g: SecondGrid, kin: Kinematics, speed_gps_mps: np.ndarray, epsg: int) -> Track:
+    """Moving (hysteresis), grade = dh/dt / v with the unshifted GPS speed where moving and
+    v ≥ V_ON_MPS, heading (receiver course, else the bearing of the central displacement, grid to
+    true north; only where moving) and the three-point turning radius (module docstring, step 4)."""
+    mov = moving_hysteresis(kin.speed_mps)
     moving = mov == 1.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        grade = np.where(moving & (v_raw >= V_ON_MPS), dhdt / v_raw, np.nan)
-    course = arr("course_deg")
+        grade = np.where(moving & (speed_gps_mps >= V_ON_MPS), kin.dhdt_mps / speed_gps_mps, np.nan)
+    X, Y = g.arr("x_m"), g.arr("y_m")
+    course = g.arr("course_deg")
+    p, q = _neighbours(np.isfinite(X), g.seg)
     ok = np.isfinite(X) & (p >= 0) & (q >= 0)
-    hd_pos = np.full(n, np.nan)
+    hd_pos = np.full(len(X), np.nan)
     hd_pos[ok] = (np.degrees(np.arctan2(X[q[ok]] - X[p[ok]], Y[q[ok]] - Y[p[ok]]))
-                  + _convergence_deg(arr("lat_deg")[ok], arr("lon_deg")[ok], epsg)) % 360
+                  + _convergence_deg(g.arr("lat_deg")[ok], g.arr("lon_deg")[ok], epsg)) % 360
     heading = np.where(np.isfinite(course), course, hd_pos)
     heading = np.where(moving, heading, np.nan)
-    radius_m = turning_radius(X, Y, seg, moving, speed_mps=v_raw)
+    radius_m = turning_radius(X, Y, g.seg, moving, speed_mps=speed_gps_mps)
+    return Track(mov, grade, heading, radius_m)
 
-    # ---- quality
+
+def quality_flags(g: SecondGrid, accel_mps2: np.ndarray, cfg: MissionConfig) -> pl.Series:
+    """``gps_flag`` per second (module docstring, step 5): the comma-separated reasons, null where none."""
+    n = len(g.t_s)
     amax = cfg.vehicle.max_accel_mps2
-    hdop = arr("hdop")
-    sats = arr("num_sats")
-    big = np.abs(accel) > amax
-    pp, qq = _neighbours(np.isfinite(accel), seg)
+    big = np.abs(accel_mps2) > amax
+    pp, qq = _neighbours(np.isfinite(accel_mps2), g.seg)
     spike = np.zeros(n, dtype=bool)
     okn = (pp >= 0) & (qq >= 0)
-    spike[okn] = big[pp[okn]] & big[qq[okn]] & (accel[pp[okn]] * accel[qq[okn]] < 0)
+    spike[okn] = big[pp[okn]] & big[qq[okn]] & (accel_mps2[pp[okn]] * accel_mps2[qq[okn]] < 0)
     reasons = [
-        (~has_epoch, "no_epoch"),
-        (has_epoch & ~has_fix, "no_fix"),
-        (hdop > cfg.hdop_max, f"hdop>{cfg.hdop_max:g}"),
-        (sats < cfg.min_sats, f"sats<{cfg.min_sats}"),
+        (~g.has_epoch, "no_epoch"),
+        (g.has_epoch & ~g.has_fix, "no_fix"),
+        (g.arr("hdop") > cfg.hdop_max, f"hdop>{cfg.hdop_max:g}"),
+        (g.arr("num_sats") < cfg.min_sats, f"sats<{cfg.min_sats}"),
         (big, f"|a|>{amax:g}"),
         (spike, "speed_spike"),
     ]
     parts = [pl.when(pl.Series(m)).then(pl.lit(lbl)).otherwise(None) for m, lbl in reasons]
     fl = pl.DataFrame({"_": np.zeros(n)}).select(pl.concat_str(parts, separator=",", ignore_nulls=True)
                                                   .alias("gps_flag"))["gps_flag"]
-    flag = fl.replace("", None)
+    return fl.replace("", None)
+
+
+def can_timing(can_inputs: pl.DataFrame | None, gnss_pairs: pl.DataFrame | None,
+               can_start_utc: datetime | None, vehicle) -> tuple[pl.DataFrame | None, CanTiming | None, float | None]:
+    """The CAN model inputs (t_log_s, input, value; nulls dropped) and what they offer for the clock
+    (:class:`mobility.clock.CanTiming`), and the rolling radius used for wheel rpm; (None, None,
+    None) for a mission without CAN inputs."""
+    if can_inputs is None or can_inputs.height == 0:
+        return None, None, None
+    missc = [c for c in ("t_log_s", "input", "value") if c not in can_inputs.columns]
+    if missc:
+        raise InputError("can inputs", f"missing columns {missc}")
+    can = can_inputs.select(pl.col("t_log_s").cast(pl.Float64), pl.col("input").cast(pl.String),
+                            pl.col("value").cast(pl.Float64)).drop_nulls()
+    radius = vehicle.rolling_radius_m
+    note = None
+    if radius is None:
+        driven = [a for a in vehicle.axles if a.driven] or list(vehicle.axles)
+        radius = driven[0].tire.diameter_m / 2 if driven else None
+        note = "vehicle has no rolling_radius_m: tire diameter/2 used"
+    can_t, can_v, can_src = _can_speed_samples(can, radius)
+    pairs = gnss_pairs is not None and gnss_pairs.height > 0
+    timing = CanTiming(
+        can_t, can_v, can_src,
+        median_t_log_s=float(np.median(can["t_log_s"].to_numpy())) if can.height else None,
+        gnss_t_log_s=gnss_pairs["t_log_s"].to_numpy() if pairs else None,
+        gnss_utc_s=gnss_pairs["gnss_utc_s"].to_numpy() if pairs else None,
+        start_utc_s=None if can_start_utc is None else _epoch_s(can_start_utc),
+        rolling_radius_note=note,
+    )
+    return can, timing, radius
+
+
+CAN_COLUMNS = {"engine_speed_rpm": pl.Float64, "engine_torque_nm": pl.Float64,
+               "wheel_speed_mps": pl.Float64, "gear": pl.Int16, "clutch_engaged": pl.Boolean,
+               "brake_on": pl.Boolean, "vehicle_speed_can_mps": pl.Float64, "gear_source": pl.String}
+
+
+def assemble(g: SecondGrid, epsg: int, speeds: GpsSpeeds, speed_source: np.ndarray, kin: Kinematics,
+             trk: Track, gps_flag: pl.Series, can1: pl.DataFrame | None) -> pl.DataFrame:
+    """The ``frames_1hz`` table (conformed to FRAMES_1HZ) from the steps' arrays and the CAN seconds."""
+    d = g.table
+    n = d.height
 
     def nan_to_null(a, name):
         return pl.Series(name, a, dtype=pl.Float64).fill_nan(None)
 
     frames = pl.DataFrame([
         pl.Series("sec", d["sec"].to_numpy()),
-        pl.Series("segment", np.where(seg >= 0, seg, -1)).cast(pl.Int32).replace(-1, None),
-        nan_to_null(X, "x_m"), nan_to_null(Y, "y_m"),
+        pl.Series("segment", np.where(g.seg >= 0, g.seg, -1)).cast(pl.Int32).replace(-1, None),
+        nan_to_null(g.arr("x_m"), "x_m"), nan_to_null(g.arr("y_m"), "y_m"),
         pl.Series("utm_epsg", np.full(n, epsg)).cast(pl.Int32),
-        nan_to_null(arr("lat_deg"), "lat_deg"), nan_to_null(arr("lon_deg"), "lon_deg"),
-        nan_to_null(H, "alt_hae_m"), nan_to_null(speed, "speed_mps"), nan_to_null(accel, "accel_mps2"),
-        nan_to_null(dhdt, "dhdt_mps"), nan_to_null(grade, "grade"), nan_to_null(heading, "heading_deg"),
-        nan_to_null(radius_m, "turn_radius_m"), nan_to_null(hdop, "hdop"),
+        nan_to_null(g.arr("lat_deg"), "lat_deg"), nan_to_null(g.arr("lon_deg"), "lon_deg"),
+        nan_to_null(g.arr("_h"), "alt_hae_m"), nan_to_null(kin.speed_mps, "speed_mps"),
+        nan_to_null(kin.accel_mps2, "accel_mps2"),
+        nan_to_null(kin.dhdt_mps, "dhdt_mps"), nan_to_null(trk.grade, "grade"),
+        nan_to_null(trk.heading_deg, "heading_deg"),
+        nan_to_null(trk.turn_radius_m, "turn_radius_m"), nan_to_null(g.arr("hdop"), "hdop"),
         pl.Series("num_sats", d["num_sats"]).cast(pl.Int16),
-        pl.Series("moving", [None if not np.isfinite(m) else bool(m) for m in mov], dtype=pl.Boolean),
-        flag.is_null().alias("gps_ok"),
-        flag,
+        pl.Series("moving", [None if not np.isfinite(m) else bool(m) for m in trk.moving], dtype=pl.Boolean),
+        gps_flag.is_null().alias("gps_ok"),
+        gps_flag,
         pl.Series("speed_source", speed_source.tolist(), dtype=pl.String),
-        nan_to_null(v_raw, "speed_gps_mps"),
-        nan_to_null(h_f, "alt_filtered_m"),
+        nan_to_null(speeds.speed_mps, "speed_gps_mps"),
+        nan_to_null(kin.alt_filtered_m, "alt_filtered_m"),
         pl.Series("n_epochs", d["n_epochs"].fill_null(0)).cast(pl.Int32),
     ])
-    can_cols = {"engine_speed_rpm": pl.Float64, "engine_torque_nm": pl.Float64,
-                "wheel_speed_mps": pl.Float64, "gear": pl.Int16, "clutch_engaged": pl.Boolean,
-                "brake_on": pl.Boolean, "vehicle_speed_can_mps": pl.Float64, "gear_source": pl.String}
     if can1 is not None:
-        keep = ["sec"] + [c for c in list(can_cols) + ["drawbar_n"] if c in can1.columns]
+        keep = ["sec"] + [c for c in list(CAN_COLUMNS) + ["drawbar_n"] if c in can1.columns]
         frames = frames.join(can1.select(keep), on="sec", how="left")
-    for c, t in can_cols.items():
+    for c, t in CAN_COLUMNS.items():
         if c not in frames.columns:
             frames = frames.with_columns(pl.lit(None, dtype=t).alias(c))
     frames = frames.with_columns(pl.from_epoch("sec", time_unit="s").cast(pl.Datetime("us")).alias("utc"))
-    frames = conform(frames.drop("sec"), FRAMES_1HZ, "frames_1hz")
-    info.update({
-        "n_segments": int(len(starts)), "n_seconds": int(frames.height),
-        "n_seconds_with_fix": int(has_fix.sum()),
+    return conform(frames.drop("sec"), FRAMES_1HZ, "frames_1hz")
+
+
+# --------------------------------------------------------------------------- main
+
+@dataclass(frozen=True)
+class AlignedFrames:
+    """What :func:`build_frames` returns. ``frames``: the ``frames_1hz`` table; ``alignment``: the
+    clock and lag decision (:class:`mobility.clock.Alignment`), what the later stages use; ``info``:
+    every fact of the stage as a plain dict (receivers, grid, height, ``alignment.as_dict()``,
+    counts) for metadata and the ``mission_info`` table."""
+
+    frames: pl.DataFrame
+    alignment: Alignment
+    info: dict = field(default_factory=dict)
+
+
+def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFrame | None = None,
+                 gnss_pairs: pl.DataFrame | None = None,
+                 can_start_utc: datetime | None = None) -> AlignedFrames:
+    """The ``frames_1hz`` table of a mission (see the module docstring for every decision)."""
+    f, kept, dropped = select_receivers(valid_epochs(fixes))
+    f, epsg, has_hae = heights_and_projection(f)
+    g = second_grid(reduce_to_1hz(f), cfg.gap_split_s)
+    speeds, speed_source = gps_speeds(g)
+    can, timing, radius = can_timing(can_inputs, gnss_pairs, can_start_utc, cfg.vehicle)
+    alignment = align(speeds, timing, gps_lag_s=cfg.gps_lag_s, gps_lag_source=cfg.gps_lag_source,
+                      clock_offset_s=_cfg_num(cfg, "clock_offset_s") if timing else None,
+                      clock_drift=_cfg_num(cfg, "clock_drift") if timing else None)
+    H = g.arr("_h")
+    kin = kinematics(g.t_s, g.arr("x_m"), g.arr("y_m"), H, speeds.speed_mps, g.seg, g.has_fix,
+                     lag_s=alignment.gps_lag_s, elevation_filter_s=cfg.elevation_filter_s)
+    trk = track(g, kin, speeds.speed_mps, epsg)
+    gps_flag = quality_flags(g, kin.accel_mps2, cfg)
+    can1 = None
+    if can is not None and alignment.can_aligned:
+        can1 = can_to_1hz(can, alignment.can_clock_offset_s, alignment.can_clock_drift, cfg.vehicle, radius)
+    frames = assemble(g, epsg, speeds, speed_source, kin, trk, gps_flag, can1)
+    if not np.isfinite(H).any():
+        height = "none: the log has no altitude; dh/dt and grade taken as 0 (flat ground)"
+    else:
+        height = "hae" if has_hae else "msl (no HAE or geoid separation)"
+    info = {
+        "reduction": REDUCTION, "receiver_rate_hz": receiver_rate_hz(f), "receiver_source_files": kept,
+        "receivers_dropped": dropped, "utm_epsg": epsg, "gap_split_s": cfg.gap_split_s,
+        "height": height, "moving_thresholds_mps": (V_ON_MPS, V_OFF_MPS),
+        **alignment.as_dict(),
+        "n_segments": g.n_segments, "n_seconds": int(frames.height),
+        "n_seconds_with_fix": int(g.has_fix.sum()),
         "n_gps_flagged": int(frames["gps_ok"].not_().sum()),
         "n_speed_from_positions": int((speed_source == "positions").sum()),
         "n_can_seconds": 0 if can1 is None else int(frames["wheel_speed_mps"].is_not_null().sum()),
-    })
-    return FramesResult(frames, _plain(info))
-
-
-def _plain(x):
-    """numpy scalars -> Python scalars, tuples -> lists (info goes to JSON / Dagster metadata)."""
-    if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    return x
+    }
+    return AlignedFrames(frames, alignment, plain(info))

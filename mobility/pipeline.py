@@ -26,6 +26,7 @@ from typing import Any
 import polars as pl
 
 from mobility import schemas
+from mobility.clock import Alignment
 from mobility.config import MissionConfig, load_mission
 from mobility.errors import InputError
 from mobility.landing import Mission, scan_mission
@@ -187,14 +188,14 @@ def stage_power(frames: pl.DataFrame, cfg: MissionConfig, terrain=None) -> pl.Da
 
 
 def stage_aggregates(frames: pl.DataFrame, power: pl.DataFrame, cfg: MissionConfig,
-                     info: dict) -> dict[str, pl.DataFrame]:
+                     alignment: Alignment | None) -> dict[str, pl.DataFrame]:
     from mobility.duty import duty_cycle, exceedance, mission_summary
     from mobility.stats import validation
 
     return {
         "duty_cycle": duty_cycle(power, frames, cfg.vehicle.duty_bins_kw),
         "exceedance": exceedance(power, frames),
-        "mission_summary": mission_summary(frames, power, cfg, info),
+        "mission_summary": mission_summary(frames, power, cfg, alignment),
         "validation": validation(frames, power),
     }
 
@@ -259,13 +260,14 @@ def missions_row(mission: Mission, cfg: MissionConfig | None, *, fixes: pl.DataF
 def run_mission(path: str | Path, vehicle_id: str | None = None,
                 mission_id: str | None = None) -> dict[str, Any]:
     """Every table of one mission, computed in memory (nothing written). Keys: the table names of
-    CONTRACT §4 plus ``can_inputs``, ``mission_info`` and ``info`` (the alignment dict)."""
+    CONTRACT §4 plus ``can_inputs``, ``mission_info``, ``alignment`` (:class:`mobility.clock.Alignment`)
+    and ``info`` (every fact of the frames stage, a plain dict)."""
     mission, cfg = register(path, vehicle_id, mission_id)
     gps = stage_gps(mission, cfg)
     can = stage_can(mission, cfg)
     fr = stage_frames(gps, cfg, can if can.frames else None)
     power = stage_power(fr.frames, cfg, load_terrain_for(mission))
-    aggs = stage_aggregates(fr.frames, power, cfg, fr.info)
+    aggs = stage_aggregates(fr.frames, power, cfg, fr.alignment)
     rejects = combine_rejects(gps.rejects, can.rejects)
     out: dict[str, Any] = {
         "gps_fixes": gps.fixes,
@@ -276,6 +278,7 @@ def run_mission(path: str | Path, vehicle_id: str | None = None,
         "power_1hz": power,
         **aggs,
         "info": fr.info,
+        "alignment": fr.alignment,
         "mission_info": info_table(fr.info),
         "config": cfg,
         "mission": mission,

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mobility.clock import Alignment
 from mobility.config import parse_mission
 from mobility.duty import duty_cycle, exceedance, mission_summary
 from mobility.schemas import DUTY_CYCLE, EXCEEDANCE, MISSION_SUMMARY
@@ -137,8 +138,9 @@ def test_mission_summary_hand_case():
     frames, power = make(p, speed, terms=terms, accel=accel,
                          hdop=[1.0, 1.0, 3.0, 1.0, 1.0, 1.0, 2.0, None, 4.0, 1.0],
                          dhdt=[0.1, -0.1, 0.2, -0.2, 0, 0, 0, 0, 0, 0])
-    s = mission_summary(frames, power, CFG, {"gps_lag_s": 1.5, "can_clock_offset_s": 8.0,
-                                             "can_clock_drift": 0.996994})
+    al = Alignment(gps_lag_s=1.5, gps_lag_method="auto", can_clock_offset_s=8.0, can_clock_drift=0.996994,
+                   clock_method="gnss")
+    s = mission_summary(frames, power, CFG, al)
     assert s.columns == list(MISSION_SUMMARY) and s.height == 1
     r = s.row(0, named=True)
     assert r["maneuver_time_h"] == pytest.approx(6 / 3600)
@@ -172,7 +174,7 @@ def test_mission_summary_peak20_uses_top_fifth():
     p = [float(x) for x in range(1, 11)]
     grade = [1.0] * 8 + [4.0, -1.0]  # at 9 kW: 4, at 10 kW: -1 → mean over positive = 4
     frames, power = make(p, terms={"p_grade_kw": grade})
-    r = mission_summary(frames, power, CFG, {}).row(0, named=True)
+    r = mission_summary(frames, power, CFG).row(0, named=True)
     assert r["peak20_avg_positive_kw"] == pytest.approx(9.5)
     assert r["peak20_avg_p_grade_kw"] == pytest.approx(4.0)
     assert r["gps_lag_s"] == 2.0  # falls back to the mission's configured lag
@@ -184,7 +186,7 @@ def test_mission_summary_drive_metrics_match_drive_metrics_and_respect_segments(
 
     v = [0.0, 2.0, 4.0, 4.0, 0.0, 0.0, 3.0, 0.0]
     frames, power = make([1.0] * 8, v, segment=[0, 0, 0, 0, 1, 1, 1, 1])
-    r = mission_summary(frames, power, CFG, {}).row(0, named=True)
+    r = mission_summary(frames, power, CFG).row(0, named=True)
     ref = drive_metrics(v, segment=[0, 0, 0, 0, 1, 1, 1, 1])
     assert r["distance_km"] == pytest.approx(ref["distance_km"])
     assert r["aerodynamic_speed_mps"] == pytest.approx(ref["aerodynamic_speed_mps"])
@@ -196,7 +198,7 @@ def test_mission_summary_drive_metrics_match_drive_metrics_and_respect_segments(
 
 def test_mission_summary_days_and_empty_power():
     frames, power = make([0.0] * 4, [1.0] * 4, start=dt.datetime(2011, 12, 16, 23, 59, 58))
-    r = mission_summary(frames, power.clear(), CFG, {}).row(0, named=True)
+    r = mission_summary(frames, power.clear(), CFG).row(0, named=True)
     assert r["distance_km"] == pytest.approx(0.003)
     assert r["avg_daily_travel_km"] == pytest.approx(0.0015)  # spans two UTC dates
     assert math.isnan(r["avg_positive_power_kw"]) and r["positive_energy_kwh"] == 0.0

@@ -81,6 +81,9 @@ def test_schema_and_info():
     assert r.info["n_seconds"] == 60 and r.info["receiver_rate_hz"] == pytest.approx(1.0)
     assert r.frames["utm_epsg"][0] == 32617
     assert r.info["gps_lag_method"] == "config"
+    # the typed record the later stages use, and the same values in info
+    assert (r.alignment.gps_lag_s, r.alignment.gps_lag_method, r.alignment.clock_method) == (0.0, "config", "none")
+    assert {k: r.info[k] for k in r.alignment.as_dict()} == r.alignment.as_dict()
 
 
 @pytest.mark.parametrize("sog", [True, False])
