@@ -46,19 +46,51 @@ def table_metadata(df: pl.DataFrame, path: str | None = None, **extra) -> dict:
     return md
 
 
-def schema_check_spec(asset: str) -> dg.AssetCheckSpec:
-    return dg.AssetCheckSpec("schema", asset=asset, blocking=True,
-                             description=f"{asset} has every column of the contract with its dtype")
+def column_schema(table: str) -> dg.TableSchema:
+    """The table's columns as a Dagster column schema (``dagster/column_schema``), from
+    ``mobility.schemas``: name, DuckDB type, and the unit with the description."""
+    spec = schemas.SPECS[table]
+    cols = [dg.TableColumn("vehicle_id", "VARCHAR", description="vehicle (the partition key's first part)"),
+            dg.TableColumn("mission_id", "VARCHAR", description="mission (the partition key's second part)")]
+    for c in spec.columns:
+        unit = f"[{c.unit}] " if c.unit else ""
+        extra = "" if c.required else " (beyond the contract: present where the code has it)"
+        cols.append(dg.TableColumn(c.name, schemas.duckdb_type(c.dtype), description=f"{unit}{c.description}{extra}"))
+    return dg.TableSchema(columns=cols)
 
 
-def schema_check(table: str, df: pl.DataFrame) -> dg.AssetCheckResult:
-    """PUDL-style check generated from the table schema (mobility.schemas)."""
-    schema = schemas.TABLES.get(table)
-    if schema is None:
-        return dg.AssetCheckResult(check_name="schema", asset_key=table, passed=True)
-    missing = [c for c in schema if c not in df.columns]
-    wrong = {c: str(df.schema[c]) for c, t in schema.items() if c in df.columns and df.schema[c] != t}
+def table_description(table: str) -> str:
+    """An asset's description from the table's metadata, with where to read more."""
+    spec = schemas.SPECS[table]
+    return (f"{spec.description} One row per {spec.row}."
+            + (f" Rows that count: {spec.counts}" if spec.counts else "")
+            + f" Columns, units and keys: docs/SCHEMA.md, section `{table}`.")
+
+
+def table_asset_metadata(table: str) -> dict:
+    """Definition-time metadata of a table asset: its column schema and the lake table it fills."""
+    return {"dagster/column_schema": column_schema(table), "mobility/table": table}
+
+
+def schema_check_spec(asset: str, table: str | None = None) -> dg.AssetCheckSpec:
+    table = table or asset
+    return dg.AssetCheckSpec(
+        "schema" if table == asset else f"schema_{table}", asset=asset, blocking=True,
+        description=f"`{table}` has every contract column with its dtype (docs/SCHEMA.md); a "
+                    "column the docs do not describe is a warning")
+
+
+def schema_check(table: str, df: pl.DataFrame, asset: str | None = None) -> dg.AssetCheckResult:
+    """PUDL-style check generated from the table's metadata (``mobility.schemas``): the contract
+    columns present, every documented column with its dtype (failure, blocking); columns the
+    metadata does not describe fail with severity WARN (not blocking)."""
+    asset = asset or table
+    r = schemas.check_frame(table, df)
+    severity = dg.AssetCheckSeverity.ERROR if not r.ok else dg.AssetCheckSeverity.WARN
     return dg.AssetCheckResult(
-        check_name="schema", asset_key=table, passed=not missing and not wrong,
-        metadata={"missing": dg.MetadataValue.json(missing), "wrong_dtype": dg.MetadataValue.json(wrong)},
+        check_name="schema" if table == asset else f"schema_{table}", asset_key=asset,
+        passed=r.ok and not r.undocumented, severity=severity,
+        metadata={"missing": dg.MetadataValue.json(r.missing),
+                  "wrong_dtype": dg.MetadataValue.json(r.wrong_dtype),
+                  "undocumented": dg.MetadataValue.json(r.undocumented)},
     )

@@ -3,7 +3,15 @@
 import dagster as dg
 import polars as pl
 
-from assets.common import ids, missions_partitions, schema_check, schema_check_spec, table_metadata
+from assets.common import (
+    ids,
+    missions_partitions,
+    schema_check,
+    schema_check_spec,
+    table_asset_metadata,
+    table_description,
+    table_metadata,
+)
 from mobility import pipeline, schemas
 from mobility.clock import Alignment
 from mobility.config import load_mission
@@ -23,7 +31,8 @@ def _cfg(landing: LandingResource, v: str, m: str):
     return mission, load_mission(mission.path / "mission.toml")
 
 
-@dg.asset(partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
+@dg.asset(description=table_description("gps_fixes"), metadata=table_asset_metadata("gps_fixes"),
+          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
           check_specs=[schema_check_spec("gps_fixes"),
                        dg.AssetCheckSpec("has_valid_fix", asset="gps_fixes", blocking=True,
                                          description="the mission has at least one valid fix (GGA quality > 0, or RMC status A)")])
@@ -52,7 +61,8 @@ def gps_fixes(context: dg.AssetExecutionContext, landing: LandingResource, lake:
     )
 
 
-@dg.asset(partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
+@dg.asset(description=table_description("can_signals"), metadata=table_asset_metadata("can_signals"),
+          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
           check_specs=[schema_check_spec("can_signals")])
 def can_signals(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
     """Decoded CAN signal samples (CONTRACT §4 ``can_signals``); empty for a mission without CAN."""
@@ -75,7 +85,8 @@ def can_signals(context: dg.AssetExecutionContext, landing: LandingResource, lak
     )
 
 
-@dg.asset(partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
+@dg.asset(description=table_description("rejects"), metadata=table_asset_metadata("rejects"),
+          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
           deps=[gps_fixes, can_signals], check_specs=[schema_check_spec("rejects")])
 def rejects(context: dg.AssetExecutionContext, lake: LakeResource):
     """Every input line or frame not used, with the reason (NMEA and CAN together)."""
@@ -95,7 +106,8 @@ def _read(lk, table, v, m) -> pl.DataFrame:
     return df.drop([c for c in ("vehicle_id", "mission_id") if c in df.columns])
 
 
-@dg.asset(partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
+@dg.asset(description=table_description("frames_1hz"), metadata=table_asset_metadata("frames_1hz"),
+          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
           deps=[gps_fixes, can_signals], check_specs=[schema_check_spec("frames_1hz")])
 def frames_1hz(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
     """GPS kinematics and CAN channels on one 1 Hz UTC grid, with the clock and lag found."""
@@ -120,7 +132,8 @@ def frames_1hz(context: dg.AssetExecutionContext, landing: LandingResource, lake
     )
 
 
-@dg.asset(partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
+@dg.asset(description=table_description("power_1hz"), metadata=table_asset_metadata("power_1hz"),
+          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
           deps=[frames_1hz], check_specs=[schema_check_spec("power_1hz")])
 def power_1hz(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
     """Power at the driven wheels per second, term by term, and the drivewheel power from CAN."""
@@ -147,7 +160,8 @@ AGG_TABLES = ("duty_cycle", "exceedance", "mission_summary", "validation")
 
 
 @dg.multi_asset(
-    specs=[dg.AssetSpec(t, deps=[frames_1hz, power_1hz], group_name=GROUP, kinds={"polars", "parquet"})
+    specs=[dg.AssetSpec(t, deps=[frames_1hz, power_1hz], group_name=GROUP, kinds={"polars", "parquet"},
+                        description=table_description(t), metadata=table_asset_metadata(t))
            for t in AGG_TABLES],
     partitions_def=missions_partitions,
     check_specs=[schema_check_spec(t) for t in AGG_TABLES],
@@ -173,8 +187,9 @@ def mission_aggregates(context: dg.AssetExecutionContext, landing: LandingResour
                                    check_results=[schema_check(t, aggs[t])])
 
 
-@dg.asset(partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
-          deps=[gps_fixes, can_signals, rejects, frames_1hz])
+@dg.asset(description=table_description("missions"), metadata=table_asset_metadata("missions"),
+          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
+          deps=[gps_fixes, can_signals, rejects, frames_1hz], check_specs=[schema_check_spec("missions")])
 def missions(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
     """The raw-file registry: one row per mission with its files (kind, bytes, SHA-256) and counts."""
     v, m = ids(context)
@@ -189,7 +204,8 @@ def missions(context: dg.AssetExecutionContext, landing: LandingResource, lake: 
                                 rejects=rej.height)
     path = lk.write("missions", v, m, row)
     return dg.MaterializeResult(metadata=table_metadata(row, path, fingerprint=mission.fingerprint,
-                                                        files=len(mission.files)))
+                                                        files=len(mission.files)),
+                                check_results=[schema_check("missions", row)])
 
 
 MISSION_ASSETS = [gps_fixes, can_signals, rejects, frames_1hz, power_1hz, mission_aggregates, missions]

@@ -229,8 +229,7 @@ def info_from_table(df: pl.DataFrame) -> dict:
     return json.loads(df["info_json"][0])
 
 
-FILES_DTYPE = pl.List(pl.Struct({"path": pl.String, "kind": pl.String, "bytes": pl.Int64,
-                                 "sha256": pl.String}))
+FILES_DTYPE = schemas.FILES_DTYPE
 
 
 def missions_row(mission: Mission, cfg: MissionConfig | None, *, fixes: pl.DataFrame | None = None,
@@ -242,9 +241,9 @@ def missions_row(mission: Mission, cfg: MissionConfig | None, *, fixes: pl.DataF
         start, end = fixes["utc"].min(), fixes["utc"].max()
     files = [{"path": f.path, "kind": f.kind, "bytes": f.bytes, "sha256": f.sha256} for f in mission.files]
     return pl.DataFrame({
-        "vehicle_type": [cfg.vehicle.vehicle_type if cfg else None],
-        "vehicle_ref": [cfg.vehicle_ref if cfg else None],
-        "site": [cfg.site if cfg else None],
+        "vehicle_type": pl.Series([cfg.vehicle.vehicle_type if cfg else None], dtype=pl.String),
+        "vehicle_ref": pl.Series([cfg.vehicle_ref if cfg else None], dtype=pl.String),
+        "site": pl.Series([cfg.site if cfg else None], dtype=pl.String),
         "start_utc": pl.Series([start], dtype=schemas.UTC),
         "end_utc": pl.Series([end], dtype=schemas.UTC),
         "files": pl.Series([files], dtype=FILES_DTYPE),

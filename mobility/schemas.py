@@ -1,168 +1,538 @@
-"""Table schemas of the public surface (CONTRACT.md §4), as polars dtypes.
+"""Every table of the lake, as data: each column's dtype, unit and description, each table's
+description, what one row is, its key and which rows count (the PUDL way: metadata in one place).
 
-Every table in the lake also carries ``vehicle_id`` and ``mission_id`` (added by the lake writer,
-first two columns). Times are UTC, stored as naive ``Datetime("us")`` (DuckDB ``TIMESTAMP``).
-Domain functions return frames with *at least* these columns, in this order, with these dtypes;
-extra columns may follow. ``conform`` checks and casts.
+From this module come:
+
+- the dtype dicts the code conforms to (``GPS_FIXES``, ``POWER_1HZ``, ...; ``TABLES`` maps every
+  table name to its *contract* columns), used by :func:`conform`, the lake and the catalog;
+- the blocking ``schema`` asset checks (``assets.common.schema_check``);
+- the column schemas shown on the assets in the Dagster UI (``dagster/column_schema``);
+- the table sections of ``docs/SCHEMA.md``: ``python -m mobility.schemas --write docs/SCHEMA.md``
+  rewrites the part between the markers, ``--check`` exits 1 if the file differs (a test runs it),
+  and ``python -m mobility.schemas`` prints the generated part.
+
+Contract columns (``required``) are always present, in this order, with these dtypes; the code
+checks and casts them (:func:`conform`). Other columns the code writes (``required=False``) follow
+them; they are documented here too and have these dtypes when present.
+
+Every table in the lake also carries ``vehicle_id`` and ``mission_id`` (String, added by the lake
+writer, first two columns). Times are UTC, stored as naive ``Datetime("us")`` (DuckDB
+``TIMESTAMP``). Power in kW: positive = delivered to the wheels, negative = absorbed.
 """
 from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
 
 import polars as pl
 
 UTC = pl.Datetime("us")
-
-GPS_FIXES = {
-    "utc": UTC,
-    "lat_deg": pl.Float64,
-    "lon_deg": pl.Float64,
-    "alt_msl_m": pl.Float64,
-    "geoid_sep_m": pl.Float64,
-    "alt_hae_m": pl.Float64,
-    "speed_mps": pl.Float64,
-    "course_deg": pl.Float64,
-    "fix_quality": pl.Int16,
-    "num_sats": pl.Int16,
-    "hdop": pl.Float64,
-    "pdop": pl.Float64,
-    "vdop": pl.Float64,
-    "source_file": pl.String,
-    "line_no": pl.Int64,
-}
-
-REJECTS = {
-    "source_file": pl.String,
-    "line_no": pl.Int64,
-    "raw": pl.String,
-    "reason": pl.String,
-}
+FILES_DTYPE = pl.List(pl.Struct({"path": pl.String, "kind": pl.String, "bytes": pl.Int64,
+                                 "sha256": pl.String}))
 
 
-CAN_SIGNALS = {
-    "t_log_s": pl.Float64,
-    "channel": pl.String,
-    "frame_id": pl.UInt32,
-    "message": pl.String,
-    "signal": pl.String,
-    "value": pl.Float64,
-    "unit": pl.String,
-}
+@dataclass(frozen=True)
+class Column:
+    """One column: name, polars dtype, unit ("" for none: text, flags, counts, ratios) and what it
+    means. ``required``: part of the contract (always present, checked and cast)."""
 
-FRAMES_1HZ = {
-    "utc": UTC,
-    "x_m": pl.Float64,
-    "y_m": pl.Float64,
-    "utm_epsg": pl.Int32,
-    "lat_deg": pl.Float64,
-    "lon_deg": pl.Float64,
-    "alt_hae_m": pl.Float64,
-    "speed_mps": pl.Float64,
-    "accel_mps2": pl.Float64,
-    "dhdt_mps": pl.Float64,
-    "grade": pl.Float64,
-    "heading_deg": pl.Float64,
-    "turn_radius_m": pl.Float64,
-    "hdop": pl.Float64,
-    "num_sats": pl.Int16,
-    "moving": pl.Boolean,
-    "gps_ok": pl.Boolean,
-    "engine_speed_rpm": pl.Float64,
-    "engine_torque_nm": pl.Float64,
-    "wheel_speed_mps": pl.Float64,
-    "gear": pl.Int16,
-    "clutch_engaged": pl.Boolean,
-    "brake_on": pl.Boolean,
-}
+    name: str
+    dtype: pl.DataType
+    unit: str
+    description: str
+    required: bool = True
 
-POWER_1HZ = {
-    "utc": UTC,
-    "p_mr_kw": pl.Float64,
-    "p_grade_kw": pl.Float64,
-    "p_inertia_kw": pl.Float64,
-    "p_drag_kw": pl.Float64,
-    "p_drawbar_kw": pl.Float64,
-    "p_mobility_kw": pl.Float64,
-    "p_engine_kw": pl.Float64,
-    "p_drivewheel_kw": pl.Float64,
-    "ci_kpa": pl.Float64,
-    "valid": pl.Boolean,
-}
 
-DUTY_CYCLE = {
-    "bin_lo_kw": pl.Float64,
-    "bin_hi_kw": pl.Float64,
-    "seconds": pl.Float64,
-    "share": pl.Float64,
-}
+@dataclass(frozen=True)
+class Table:
+    """One lake table: ``title`` in a few words, ``description`` in full, ``row`` what one row is,
+    ``key`` the columns that identify a row within a mission (with vehicle_id, mission_id),
+    ``counts`` which rows count where that matters, ``asset`` the Dagster asset that writes it."""
 
-EXCEEDANCE = {
-    "p_kw": pl.Float64,
-    "share_greater": pl.Float64,
-}
+    name: str
+    title: str
+    description: str
+    row: str
+    columns: tuple[Column, ...]
+    key: tuple[str, ...] = ()
+    counts: str | None = None
+    asset: str | None = None
 
-VALIDATION = {
-    "segment": pl.String,
-    "n": pl.Int64,
-    "avg_pred_kw": pl.Float64,
-    "avg_meas_kw": pl.Float64,
-    "std_pred_kw": pl.Float64,
-    "std_meas_kw": pl.Float64,
-    "rmse_kw": pl.Float64,
-    "cv_rmse": pl.Float64,
-    "aape": pl.Float64,
-    "r2": pl.Float64,
-    "slope_through_origin": pl.Float64,
-    "corr_abs_err_hdop": pl.Float64,
-    # beyond CONTRACT §4: the thesis' headline error of the average positive power (mobility.stats)
-    "avg_pos_pred_kw": pl.Float64,
-    "avg_pos_meas_kw": pl.Float64,
-    "ape_avg_positive": pl.Float64,
-    "share_pos_pred": pl.Float64,
-    "share_pos_meas": pl.Float64,
-}
+    def __post_init__(self):
+        names = [c.name for c in self.columns]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"{self.name}: duplicate columns {sorted(dup)}")
+        missing = [k for k in self.key if k not in names]
+        if missing:
+            raise ValueError(f"{self.name}: key columns {missing} are not columns")
 
-MISSION_SUMMARY = {
-    "maneuver_time_h": pl.Float64,
-    "percent_moving": pl.Float64,
-    "avg_daily_travel_km": pl.Float64,
-    "avg_speed_mps": pl.Float64,
-    "avg_abs_accel_mps2": pl.Float64,
-    "avg_abs_dhdt_mps": pl.Float64,
-    "avg_positive_power_kw": pl.Float64,
-    "share_positive": pl.Float64,
-    "distance_km": pl.Float64,
-    "positive_energy_kwh": pl.Float64,
-    "negative_energy_kwh": pl.Float64,
-    "max_power_kw": pl.Float64,
-    "min_power_kw": pl.Float64,
-    "peak20_avg_positive_kw": pl.Float64,
-    "peak20_avg_p_mr_kw": pl.Float64,
-    "peak20_avg_p_grade_kw": pl.Float64,
-    "peak20_avg_p_inertia_kw": pl.Float64,
-    "peak20_avg_p_drag_kw": pl.Float64,
-    "peak20_avg_p_drawbar_kw": pl.Float64,
-    "characteristic_accel_mps2": pl.Float64,
-    "aerodynamic_speed_mps": pl.Float64,
-    "kinetic_intensity_per_km": pl.Float64,
-    "stops_per_km": pl.Float64,
-    "idle_share": pl.Float64,
-    "median_hdop": pl.Float64,
-    "share_hdop_over_max": pl.Float64,
-    "gps_lag_s": pl.Float64,
-    "can_clock_offset_s": pl.Float64,
-    "can_clock_drift": pl.Float64,
-}
+    @property
+    def dtypes(self) -> dict[str, pl.DataType]:
+        """The contract columns and their dtypes, in order."""
+        return {c.name: c.dtype for c in self.columns if c.required}
 
-TABLES: dict[str, dict[str, pl.DataType]] = {
-    "gps_fixes": GPS_FIXES,
-    "rejects": REJECTS,
-    "can_signals": CAN_SIGNALS,
-    "frames_1hz": FRAMES_1HZ,
-    "power_1hz": POWER_1HZ,
-    "duty_cycle": DUTY_CYCLE,
-    "exceedance": EXCEEDANCE,
-    "mission_summary": MISSION_SUMMARY,
-    "validation": VALIDATION,
-}
+    @property
+    def all_dtypes(self) -> dict[str, pl.DataType]:
+        """Every documented column (contract, then the others) and its dtype."""
+        return {c.name: c.dtype for c in self.columns}
+
+    def column(self, name: str) -> Column:
+        for c in self.columns:
+            if c.name == name:
+                return c
+        raise KeyError(f"{self.name} has no column {name!r}")
+
+
+def C(name: str, dtype: pl.DataType, unit: str, description: str) -> Column:
+    """A contract column."""
+    return Column(name, dtype, unit, description, True)
+
+
+def X(name: str, dtype: pl.DataType, unit: str, description: str) -> Column:
+    """A column the code writes beyond the contract."""
+    return Column(name, dtype, unit, description, False)
+
+
+F64, I16, I32, I64, STR, BOOL = pl.Float64, pl.Int16, pl.Int32, pl.Int64, pl.String, pl.Boolean
+
+_SOURCE_FILE = "path of the input file, relative to the mission folder"
+_REJECT_COLUMNS = (
+    C("source_file", STR, "", _SOURCE_FILE),
+    C("line_no", I64, "", "line number (text logs, from 1) or frame index (binary logs) in the file"),
+    C("raw", STR, "", "the line or frame as read (first 200 characters; CAN frames as `id#bytes`)"),
+    C("reason", STR, "", "why it was not used (e.g. `bad checksum`, `duplicate epoch time`, "
+                         "`not decoded: no DBC message for id 0x7DF`)"),
+)
+
+# ------------------------------------------------------------------------------------- the tables
+SPECS_LIST: list[Table] = [
+    Table(
+        "missions",
+        "the raw-file registry: one row per mission, its files, counts and status",
+        "The raw-file registry: what each mission's folder held, the counts of its stages and "
+        "whether it went through. Written last for a mission (after `rejects` and `frames_1hz`); "
+        "`mobility ingest` also writes a row with `status = 'error'` for a mission that failed.",
+        "mission",
+        (
+            C("vehicle_type", STR, "", "vehicle class of the catalog entry (`suv`, `car`, "
+                                       "`military-8x8`, ...), `unknown` if the entry has none"),
+            C("vehicle_ref", STR, "", "the vehicle catalog entry of mission.toml `vehicle` (its `base` "
+                                      "for an inline table, or `inline`)"),
+            C("site", STR, "", "mission.toml `site` (installation / area); null if not given"),
+            C("start_utc", UTC, "UTC", "first GPS epoch of the mission (null without fixes)"),
+            C("end_utc", UTC, "UTC", "last GPS epoch of the mission"),
+            C("files", FILES_DTYPE, "", "every file of the mission folder: path (relative), kind "
+                                        "(`mission_toml`, `nmea`, `can:<format>`, `dbc`, `terrain`, "
+                                        "`unknown`, from the content), bytes, sha256"),
+            C("gps_epochs", I64, "count", "rows of `gps_fixes`"),
+            C("can_frames", I64, "count", "CAN frames read from all the mission's CAN logs"),
+            C("rejects", I64, "count", "rows of `rejects`"),
+            C("status", STR, "", "`ok`, or `error` for a mission that failed (see `error`)"),
+            C("error", STR, "", "one sentence naming the file and what was wrong; null when ok"),
+            C("fingerprint", STR, "", "digest of every file's path, size and SHA-256: changes iff "
+                                      "the mission's input does (unchanged missions are skipped)"),
+        ),
+        asset="missions",
+    ),
+    Table(
+        "gps_fixes",
+        "every receiver epoch of the NMEA logs",
+        "Every receiver epoch of the mission's NMEA 0183 logs (GGA, GNS, RMC, GLL, VTG, GSA, ZDA of "
+        "any talker merged per epoch; `mobility.nmea`).",
+        "receiver epoch",
+        (
+            C("utc", UTC, "UTC", "epoch time (date from RMC/ZDA, or mission.toml `date`)"),
+            C("lat_deg", F64, "°", "latitude, WGS 84 (GGA > GNS > RMC > GLL)"),
+            C("lon_deg", F64, "°", "longitude, WGS 84"),
+            C("alt_msl_m", F64, "m", "altitude above mean sea level (GGA > GNS)"),
+            C("geoid_sep_m", F64, "m", "geoid separation (ellipsoid height − MSL height)"),
+            C("alt_hae_m", F64, "m", "height above the ellipsoid = alt_msl_m + geoid_sep_m (null "
+                                     "without a geoid separation)"),
+            C("speed_mps", F64, "m/s", "speed over ground (RMC > VTG; knots · 1852/3600)"),
+            C("course_deg", F64, "°", "course over ground, true"),
+            C("fix_quality", I16, "", "GGA fix quality (0 invalid, 1 GPS, 2 DGPS, 4/5 RTK, ...)"),
+            C("num_sats", I16, "count", "satellites used"),
+            C("hdop", F64, "", "horizontal dilution of precision (GGA > GNS > GSA)"),
+            C("pdop", F64, "", "position dilution of precision (GSA)"),
+            C("vdop", F64, "", "vertical dilution of precision (GSA)"),
+            C("source_file", STR, "", _SOURCE_FILE),
+            C("line_no", I64, "", "line of the epoch's first sentence (from 1)"),
+            X("mode", pl.Int8, "", "fix mode as gpsd sets it: 1 no fix, 2 2-D, 3 3-D (null where "
+                                   "no sentence said)"),
+            X("rmc_status", STR, "", "RMC status: `A` valid, `V` void (null without RMC)"),
+            X("talker", STR, "", "talker of the epoch's position sentence (`GP`, `GN`, ...)"),
+            X("sentence_mask", I16, "", "sentence types in the epoch, bits: GGA 1, RMC 2, GNS 4, "
+                                        "GLL 8, VTG 16, GSA 32, ZDA 64"),
+            X("last_line_no", I64, "", "line of the epoch's last sentence"),
+        ),
+        key=("source_file", "line_no"),
+        counts="A valid fix is GGA quality > 0, or RMC status A (`mobility.frames.fix_expr`); the "
+               "`has_valid_fix` check needs one.",
+        asset="gps_fixes",
+    ),
+    Table(
+        "rejects_nmea",
+        "NMEA lines not used, with the reason",
+        "The NMEA part of `rejects`: every line of the NMEA logs not used in `gps_fixes`, with the "
+        "reason (lines used + rejects = lines of the logs).",
+        "unused NMEA line",
+        _REJECT_COLUMNS,
+        asset="gps_fixes",
+    ),
+    Table(
+        "can_signals",
+        "decoded CAN signal samples",
+        "Decoded CAN signal samples (DBC, built-in J1939 groups and OBD-II PIDs; `mobility.can`); "
+        "empty for a mission without CAN.",
+        "decoded signal sample",
+        (
+            C("t_log_s", F64, "s", "the logger's clock (its own time base; `mission_info` says how it "
+                                   "maps to UTC)"),
+            C("channel", STR, "", "bus / channel name as logged"),
+            C("frame_id", pl.UInt32, "", "CAN identifier (29-bit for extended frames)"),
+            C("message", STR, "", "message name (DBC, J1939 group or `OBD2`)"),
+            C("signal", STR, "", "signal name"),
+            C("value", F64, "", "physical value, in `unit`"),
+            C("unit", STR, "", "the signal's unit as defined (DBC / J1939 / OBD-II)"),
+        ),
+        asset="can_signals",
+    ),
+    Table(
+        "can_inputs",
+        "the model's inputs from CAN, in the logger's clock",
+        "The model's inputs from the decoded CAN signals, per mission.toml `[can]` (or the "
+        "automatic J1939 / OBD-II mapping), in the logger's clock: a long table, one input per row "
+        "(`mobility.can.mapping.model_inputs`).",
+        "input sample",
+        (
+            C("t_log_s", F64, "s", "the logger's clock"),
+            C("input", STR, "", "`engine_speed_rpm`, `engine_torque_nm`, `wheel_speed_rpm`, "
+                                "`wheel_speed_mps`, `vehicle_speed_mps`, `clutch_engaged`, "
+                                "`brake_on`, `gear` or `drawbar_n`"),
+            C("value", F64, "", "the value in the unit the input's name gives (rpm, N·m, m/s, N); "
+                                "0/1 for clutch_engaged and brake_on; wheels averaged per timestamp"),
+        ),
+        asset="can_signals",
+    ),
+    Table(
+        "can_gnss",
+        "logger time / GNSS time pairs for the CAN clock",
+        "Pairs of logger time and GNSS time from the logger's own GNSS receiver (CANedge "
+        "`gnss_time.Epoch`, valid epochs only), used to fit the CAN clock; empty without one.",
+        "GNSS time message",
+        (
+            C("t_log_s", F64, "s", "the logger's clock"),
+            C("gnss_utc_s", F64, "s", "the GNSS time at that moment, Unix epoch seconds (UTC)"),
+        ),
+        asset="can_signals",
+    ),
+    Table(
+        "can_meta",
+        "frame count and header start time of the CAN logs",
+        "What the mission's CAN logs held, in one row.",
+        "mission",
+        (
+            C("frames", I64, "count", "CAN frames read from all the logs"),
+            C("start_utc", UTC, "UTC", "start time from the first log header that has one (MF4, "
+                                       "BLF, TRC); null otherwise"),
+        ),
+        asset="can_signals",
+    ),
+    Table(
+        "rejects_can",
+        "CAN frames not used, with the reason",
+        "The CAN part of `rejects`: frames that could not be read or that no DBC message, J1939 "
+        "group or OBD-II PID decoded (decoded + rejected = every frame of the logs).",
+        "unused CAN frame",
+        _REJECT_COLUMNS,
+        asset="can_signals",
+    ),
+    Table(
+        "rejects",
+        "every input line or frame not used, with the reason",
+        "Every input line or frame not used, with the reason: `rejects_nmea` and `rejects_can` "
+        "together. Nothing the input held is lost without being counted here.",
+        "unused input line or frame",
+        _REJECT_COLUMNS,
+        asset="rejects",
+    ),
+    Table(
+        "frames_1hz",
+        "GPS kinematics and CAN channels per UTC second",
+        "GPS kinematics and CAN channels on one 1 Hz UTC grid (`mobility.frames.build_frames`): "
+        "the second's epochs averaged, segments split at gaps, the GPS lag applied, CAN mapped to "
+        "UTC by the clock model and averaged per second.",
+        "UTC second",
+        (
+            C("utc", UTC, "UTC", "the second (epochs in (t − 0.5 s, t + 0.5 s) weigh 1, epochs "
+                                 "exactly on t ± 0.5 s weigh ½)"),
+            C("x_m", F64, "m", "UTM easting (zone of the mission's centre, `utm_epsg`)"),
+            C("y_m", F64, "m", "UTM northing"),
+            C("utm_epsg", I32, "", "EPSG code of the UTM zone"),
+            C("lat_deg", F64, "°", "latitude, WGS 84 (mean of the second's epochs)"),
+            C("lon_deg", F64, "°", "longitude, WGS 84"),
+            C("alt_hae_m", F64, "m", "height above the ellipsoid (HAE; MSL + geoid separation when "
+                                     "HAE is missing, MSL when both are: `mission_info.height`)"),
+            C("speed_mps", F64, "m/s", "GPS speed corrected for the lag L: v(t) = v_gps(t + L) "
+                                       "(Sec. 4.3.9), inside the segment"),
+            C("accel_mps2", F64, "m/s²", "central difference of speed_mps (Eq. 11)"),
+            C("dhdt_mps", F64, "m/s", "central difference of the height after a running mean over "
+                                      "mission.toml `elevation_filter_s` (5 s, Eq. 9); 0 for a log "
+                                      "without any height"),
+            C("grade", F64, "", "rise / run = dh/dt ÷ the unshifted GPS speed, where moving and "
+                                "v ≥ 0.5 m/s; null elsewhere"),
+            C("heading_deg", F64, "°", "course, true north (receiver course, else the bearing of the "
+                                       "displacement); null where not moving"),
+            C("turn_radius_m", F64, "m", "radius of the circle through three track points ≥ max(10 m, "
+                                         "2 s of travel) apart (Sec. 4.2.4); inf on a straight, null "
+                                         "where not moving"),
+            C("hdop", F64, "", "worst (max) HDOP of the second"),
+            C("num_sats", I16, "count", "fewest satellites of the second"),
+            C("moving", BOOL, "", "hysteresis on the GPS speed: becomes true at ≥ 0.5 m/s and "
+                                  "false below 0.2 m/s (the state holds in between); null where "
+                                  "the speed is unknown"),
+            C("gps_ok", BOOL, "", "no `gps_flag` reason: a fix, HDOP ≤ hdop_max, satellites ≥ "
+                                  "min_sats, |a| ≤ the vehicle's max_accel_mps2, no speed spike"),
+            C("engine_speed_rpm", F64, "rpm", "from CAN, mean over the second; null without CAN"),
+            C("engine_torque_nm", F64, "N·m", "from CAN (a % torque times the reference torque), "
+                                              "mean over the second"),
+            C("wheel_speed_mps", F64, "m/s", "from CAN: wheel speed (wheel rpm × 2π·rolling radius "
+                                             "/ 60), mean over the second"),
+            C("gear", I16, "", "from the bus (median of the second), else inferred from engine rpm / "
+                               "wheel rpm against ratio × final drive (see `gear_source`)"),
+            C("clutch_engaged", BOOL, "", "from CAN: engaged for the whole second"),
+            C("brake_on", BOOL, "", "from CAN: on at any sample of the second"),
+            X("segment", I32, "", "segment number: a gap longer than gap_split_s starts a new one; "
+                                  "no derivative, filter or shift crosses one; null for no-fix "
+                                  "seconds outside segments"),
+            X("gps_flag", STR, "", "why the second is not gps_ok, comma separated: `no_epoch`, "
+                                   "`no_fix`, `hdop>X`, `sats<N`, `|a|>A`, `speed_spike`; null when ok"),
+            X("speed_source", STR, "", "`sog` (receiver speed over ground) or `positions` (central "
+                                       "difference of positions, where SOG is missing)"),
+            X("speed_gps_mps", F64, "m/s", "the GPS speed before the lag shift"),
+            X("alt_filtered_m", F64, "m", "the height after the running mean (before dh/dt)"),
+            X("n_epochs", I32, "count", "receiver epochs in the second (0 for a gap second)"),
+            X("vehicle_speed_can_mps", F64, "m/s", "vehicle speed from CAN, mean over the second"),
+            X("gear_source", STR, "", "`can` (from the bus) or `ratio` (inferred); null without a gear"),
+            X("drawbar_n", F64, "N", "drawbar load from the CAN signal of mission.toml "
+                                     "`[can] drawbar_n` (only then)"),
+        ),
+        key=("utc",),
+        asset="frames_1hz",
+    ),
+    Table(
+        "mission_info",
+        "how the frames were made: the GPS lag and CAN clock used, with method and quality",
+        "How the mission's frames were made, in one row: the 1 Hz reduction, the GPS lag and the "
+        "CAN clock that were used or estimated, with their method and quality, and counts. "
+        "`info_json` holds everything, including the lists.",
+        "mission",
+        (
+            X("reduction", STR, "", "how epochs become seconds"),
+            X("receiver_rate_hz", F64, "Hz", "the receiver's epoch rate (median)"),
+            X("utm_epsg", I64, "", "EPSG code of the UTM zone used"),
+            X("gap_split_s", F64, "s", "mission.toml `gap_split_s`"),
+            X("height", STR, "", "`hae`, or which height was used instead"),
+            X("gps_lag_s", F64, "s", "the GPS lag applied to the speed"),
+            X("gps_lag_method", STR, "", "`config`, `default`, `auto` (against CAN speed) or "
+                                         "`auto-positions` (speed over ground against the speed from "
+                                         "positions)"),
+            X("gps_lag_note", STR, "", "why an automatic lag was not used, when it was not"),
+            X("gps_lag_stderr_s", F64, "s", "standard error of an estimated lag"),
+            X("gps_lag_confidence", F64, "", "confidence of an estimated lag (0–1)"),
+            X("gps_lag_residual_mps", F64, "m/s", "RMS speed residual after the lag"),
+            X("can_clock_offset_s", F64, "s", "UTC = offset + t_log_s / drift (null without CAN)"),
+            X("can_clock_drift", F64, "", "the logger clock's rate against UTC"),
+            X("clock_residual_s", F64, "s", "RMS residual of the clock fit"),
+            X("clock_confidence", F64, "", "confidence of the clock (0–1; 1 for a configured clock)"),
+            X("clock_method", STR, "", "`config`, `gnss`, `xcorr`, `xcorr-offset`, `xcorr-coarse`, "
+                                       "`header`, `logger-epoch` or `none`"),
+            X("can_speed_input", STR, "", "the CAN speed used for the clock and the lag"),
+            X("can_note", STR, "", "why CAN could not be aligned to UTC, when it could not"),
+            X("rolling_radius_note", STR, "", "set when the tire diameter stood in for the rolling "
+                                              "radius"),
+            X("n_segments", I64, "count", "segments of the frames"),
+            X("n_seconds", I64, "count", "rows of frames_1hz"),
+            X("n_seconds_with_fix", I64, "count", "seconds with a valid fix"),
+            X("n_gps_flagged", I64, "count", "seconds not gps_ok"),
+            X("n_speed_from_positions", I64, "count", "seconds whose speed came from positions"),
+            X("n_can_seconds", I64, "count", "seconds with a CAN wheel speed"),
+            X("info_json", STR, "", "all of the above and the lists (receiver files kept and dropped, "
+                                    "moving thresholds, clock details) as JSON"),
+        ),
+        asset="frames_1hz",
+    ),
+    Table(
+        "power_1hz",
+        "wheel power per second, term by term, and the measured power",
+        "Power at the driven wheels per second, term by term (Bozdech 2011, Eq. 19/21), and the "
+        "drive-wheel power measured from CAN (Eq. 22–25; `mobility.physics.compute_power`).",
+        "UTC second",
+        (
+            C("utc", UTC, "UTC", "the second (as frames_1hz)"),
+            C("p_mr_kw", F64, "kW", "motion resistance (rolling, soil, steering; mission.toml "
+                                    "`motion_resistance`)"),
+            C("p_grade_kw", F64, "kW", "grade: m·g·dh/dt"),
+            C("p_inertia_kw", F64, "kW", "inertia: m·(1 + γ)·a·V"),
+            C("p_drag_kw", F64, "kW", "aerodynamic drag: ρ/2·C_D·A_f·V³"),
+            C("p_drawbar_kw", F64, "kW", "drawbar load: F·cos Θ·V"),
+            C("p_mobility_kw", F64, "kW", "the sum of the five terms: predicted power at the driven "
+                                          "wheels"),
+            C("p_engine_kw", F64, "kW", "engine power from CAN: 2π·torque·rpm / 60000 (Eq. 22); null "
+                                        "without CAN"),
+            C("p_drivewheel_kw", F64, "kW", "measured drive-wheel power (P_engine − P_accessory)·η "
+                                            "(Eq. 25); null where `meas_reason` says why"),
+            C("ci_kpa", F64, "kPa", "cone index used (terrain polygon, else mission.toml `ci_kpa`)"),
+            C("valid", BOOL, "", "the second's power can be used: gps_ok, every term finite, no "
+                                 "invalidating `mr_flag` (`nc-clamped`)"),
+            X("p_accessory_kw", F64, "kW", "accessory power from engine rpm (the vehicle's "
+                                           "accessory line, Eq. 24)"),
+            X("gamma", F64, "", "rotational-inertia factor γ used (per gear, else from the wheels' "
+                                "inertia, else 0)"),
+            X("soil", STR, "", "`fine` or `coarse` (terrain polygon, else mission.toml `soil`)"),
+            X("mr_flag", STR, "", "motion-resistance flags, `;`-separated: `coarse-brixius`, "
+                                  "`steer-clamped`, `nc-clamped`; null when none"),
+            X("meas_reason", STR, "", "why p_drivewheel_kw is null (`no-can`, `clutch-unknown`, "
+                                      "`clutch-disengaged`, `brake-unknown`, `brake-on`) or which "
+                                      "assumption it rests on (`clutch-not-logged-assumed-engaged`, "
+                                      "...); null for a plain measurement"),
+        ),
+        key=("utc",),
+        asset="power_1hz",
+    ),
+    Table(
+        "duty_cycle",
+        "time per power bin",
+        "Time per power bin of the mission (Sec. 5.3, Tables 21/22): bin `[lo, hi)` of "
+        "P_mobility, the thesis bins by default, per vehicle `duty_bins_kw`.",
+        "power bin",
+        (
+            C("bin_lo_kw", F64, "kW", "lower edge (inclusive); −inf for the first bin"),
+            C("bin_hi_kw", F64, "kW", "upper edge (exclusive); +inf for the last bin"),
+            C("seconds", F64, "s", "counted time with bin_lo ≤ P < bin_hi"),
+            C("share", F64, "", "seconds / counted seconds (sums to 1 when the bins cover the line)"),
+        ),
+        key=("bin_lo_kw",),
+        counts="Counted seconds: `valid`, finite P_mobility and `moving` (Sec. 5.3: \"for the "
+               "durations where a non-zero vehicle speed was estimated\"); each row weighs the time "
+               "it stands for (1 s at 1 Hz, 2 s for a 0.5 Hz receiver).",
+        asset="duty_cycle",
+    ),
+    Table(
+        "exceedance",
+        "percent of time power greater than",
+        "The exceedance curve, \"percent of time power greater than\" (Fig. 55, 60–63).",
+        "power level",
+        (
+            C("p_kw", F64, "kW", "power level, a multiple of 0.5 kW; from the level just below the "
+                                 "minimum counted P to the first at or above the maximum, always "
+                                 "including 0"),
+            C("share_greater", F64, "", "share of counted seconds with P > p_kw: non-increasing, 1 at "
+                                        "the first level, 0 at the last, the share of positive "
+                                        "seconds at 0"),
+        ),
+        key=("p_kw",),
+        counts="The same seconds as `duty_cycle`.",
+        asset="exceedance",
+    ),
+    Table(
+        "mission_summary",
+        "one row of figures per mission",
+        "One row of figures per mission (Table 21, Fig. 51; NREL drive-cycle metrics; "
+        "`mobility.duty.mission_summary`).",
+        "mission",
+        (
+            C("maneuver_time_h", F64, "h", "moving time / 3600 (Table 21 \"maneuver time\")"),
+            C("percent_moving", F64, "%", "100 · moving time / time with data (0–100)"),
+            C("avg_daily_travel_km", F64, "km", "distance_km / distinct UTC dates (per day)"),
+            C("avg_speed_mps", F64, "m/s", "mean speed over moving seconds"),
+            C("avg_abs_accel_mps2", F64, "m/s²", "mean |acceleration| over moving seconds"),
+            C("avg_abs_dhdt_mps", F64, "m/s", "mean |dh/dt| over moving seconds"),
+            C("avg_positive_power_kw", F64, "kW", "mean P_mobility > 0 over moving valid seconds"),
+            C("share_positive", F64, "", "share of moving valid seconds with P_mobility > 0"),
+            C("distance_km", F64, "km", "trapezoid of the GPS speed (before the lag shift) over "
+                                        "every second with one"),
+            C("positive_energy_kwh", F64, "kWh", "Σ max(P, 0)·Δt over every valid second (≥ 0)"),
+            C("negative_energy_kwh", F64, "kWh", "Σ min(P, 0)·Δt over every valid second (≤ 0): "
+                                                 "what a hybrid could recover (Eq. 20)"),
+            C("max_power_kw", F64, "kW", "largest P_mobility of the valid seconds"),
+            C("min_power_kw", F64, "kW", "smallest P_mobility of the valid seconds"),
+            C("peak20_avg_positive_kw", F64, "kW", "mean P_mobility of the top 20 % of the positive "
+                                                   "moving seconds (k = ⌈0.2·n⌉, Fig. 51)"),
+            C("peak20_avg_p_mr_kw", F64, "kW", "mean of p_mr_kw > 0 in those seconds (0 if none)"),
+            C("peak20_avg_p_grade_kw", F64, "kW", "mean of p_grade_kw > 0 in those seconds"),
+            C("peak20_avg_p_inertia_kw", F64, "kW", "mean of p_inertia_kw > 0 in those seconds"),
+            C("peak20_avg_p_drag_kw", F64, "kW", "mean of p_drag_kw > 0 in those seconds"),
+            C("peak20_avg_p_drawbar_kw", F64, "kW", "mean of p_drawbar_kw > 0 in those seconds"),
+            C("characteristic_accel_mps2", F64, "m/s²", "NREL CA = Σ_{a_i>0} a_i / D, "
+                                                        "a_i = ½Δ(v²) + g·Δh"),
+            C("aerodynamic_speed_mps", F64, "m/s", "NREL aerodynamic speed"),
+            C("kinetic_intensity_per_km", F64, "1/km", "NREL KI = CA / AS² · 1000"),
+            C("stops_per_km", F64, "1/km", "moving → stopped transitions / distance_km"),
+            C("idle_share", F64, "", "seconds with speed 0 / seconds with a speed"),
+            C("median_hdop", F64, "", "median HDOP over the seconds with one"),
+            C("share_hdop_over_max", F64, "", "share of those seconds with HDOP > hdop_max"),
+            C("gps_lag_s", F64, "s", "GPS lag used (estimated or configured)"),
+            C("can_clock_offset_s", F64, "s", "CAN clock offset used (null without CAN)"),
+            C("can_clock_drift", F64, "", "CAN clock drift used (null without CAN)"),
+        ),
+        counts="Moving = `moving` true; time from the rows with a GPS speed, each standing for the "
+               "time to its neighbours. The NREL metrics never difference across a segment break or "
+               "a missing second; Δt comes from utc (`mobility/duty.py`, `mobility/drive_metrics.py`).",
+        asset="mission_summary",
+    ),
+    Table(
+        "validation",
+        "predicted against measured power, per segment",
+        "Predicted P_mobility against measured P_drivewheel (Sec. 4.4, Tables 12–16; "
+        "`mobility.stats.validation`).",
+        "segment",
+        (
+            C("segment", STR, "", "`all`, `positive` (measured > 0) or `gear_<n>`"),
+            C("n", I64, "count", "seconds compared"),
+            C("avg_pred_kw", F64, "kW", "mean predicted power"),
+            C("avg_meas_kw", F64, "kW", "mean measured power"),
+            C("std_pred_kw", F64, "kW", "sample standard deviation of the prediction"),
+            C("std_meas_kw", F64, "kW", "sample standard deviation of the measurement"),
+            C("rmse_kw", F64, "kW", "sqrt(mean((pred − meas)²))"),
+            C("cv_rmse", F64, "", "rmse / avg_meas"),
+            C("aape", F64, "", "mean(|pred − meas| / |meas|) over meas ≠ 0, a fraction (Sec. 4.4)"),
+            C("r2", F64, "", "1 − Σ(pred − meas)² / Σ(meas − mean)² (against the 1:1 line)"),
+            C("slope_through_origin", F64, "", "Σ pred·meas / Σ meas² (Sec. 4.4.2, Fig. 40/42)"),
+            C("corr_abs_err_hdop", F64, "", "Pearson r of |pred − meas| with HDOP (Sec. 4.4.3)"),
+            C("avg_pos_pred_kw", F64, "kW", "mean of pred over the seconds with pred > 0"),
+            C("avg_pos_meas_kw", F64, "kW", "mean of meas over the seconds with meas > 0"),
+            C("ape_avg_positive", F64, "", "|avg_pos_pred − avg_pos_meas| / avg_pos_meas: the "
+                                           "thesis' headline error (Trimble 20 %, Garmin 41 %)"),
+            C("share_pos_pred", F64, "", "share of the seconds with pred > 0"),
+            C("share_pos_meas", F64, "", "share of the seconds with meas > 0"),
+        ),
+        key=("segment",),
+        counts="Valid seconds with a finite prediction and a measurement (clutch engaged, brake "
+               "off); moving is not required. Undefined statistics are NaN; no measured second → "
+               "no rows.",
+        asset="validation",
+    ),
+]
+
+SPECS: dict[str, Table] = {t.name: t for t in SPECS_LIST}
+
+TABLES: dict[str, dict[str, pl.DataType]] = {t.name: t.dtypes for t in SPECS_LIST}
+"""Every lake table's contract columns and dtypes (what the lake and the catalog cast to)."""
+
+GPS_FIXES = TABLES["gps_fixes"]
+REJECTS = TABLES["rejects"]
+CAN_SIGNALS = TABLES["can_signals"]
+CAN_INPUTS = TABLES["can_inputs"]
+CAN_GNSS = TABLES["can_gnss"]
+FRAMES_1HZ = TABLES["frames_1hz"]
+POWER_1HZ = TABLES["power_1hz"]
+DUTY_CYCLE = TABLES["duty_cycle"]
+EXCEEDANCE = TABLES["exceedance"]
+VALIDATION = TABLES["validation"]
+MISSION_SUMMARY = TABLES["mission_summary"]
+MISSIONS = TABLES["missions"]
 
 
 def empty(schema: dict[str, pl.DataType]) -> pl.DataFrame:
@@ -179,3 +549,154 @@ def conform(df: pl.DataFrame, schema: dict[str, pl.DataType], table: str = "tabl
         raise ValueError(f"{table}: missing columns {missing}")
     extra = [c for c in df.columns if c not in schema]
     return df.select([pl.col(c).cast(t) for c, t in schema.items()] + extra)
+
+
+@dataclass
+class SchemaReport:
+    """What :func:`check_frame` found: contract columns missing, columns with another dtype than
+    documented, columns not documented at all (``undocumented``)."""
+
+    missing: list[str]
+    wrong_dtype: dict[str, str]
+    undocumented: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return not self.missing and not self.wrong_dtype
+
+
+def check_frame(table: str, df: pl.DataFrame) -> SchemaReport:
+    """Compare a frame (without vehicle_id / mission_id, or with them) with the table's metadata.
+    A column whose values are all null may have dtype Null (an all-null column of a one-row
+    table); anything else must have the documented dtype."""
+    spec = SPECS[table]
+    cols = [c for c in df.columns if c not in ("vehicle_id", "mission_id")]
+    missing = [c for c in spec.dtypes if c not in cols]
+    documented = spec.all_dtypes
+    wrong = {c: f"{df.schema[c]} (documented {documented[c]})" for c in cols
+             if c in documented and df.schema[c] != documented[c] and df.schema[c] != pl.Null}
+    undocumented = [c for c in cols if c not in documented]
+    return SchemaReport(missing, wrong, undocumented)
+
+
+def lake_problems(lake) -> list[str]:
+    """What a lake (``mobility.lake.Lake``) holds that this module does not describe, one line
+    each: tables without metadata, and per mission every :func:`check_frame` finding. Empty when
+    the docs cover the lake."""
+    out = []
+    for t in lake.tables():
+        if t not in SPECS:
+            out.append(f"{t}: table not described in mobility/schemas.py")
+            continue
+        for v, m in lake.missions(t):
+            r = check_frame(t, lake.read(t, v, m))
+            if r.missing:
+                out.append(f"{t} {v}/{m}: contract columns missing {r.missing}")
+            if r.wrong_dtype:
+                out.append(f"{t} {v}/{m}: dtypes differ from the docs {r.wrong_dtype}")
+            if r.undocumented:
+                out.append(f"{t} {v}/{m}: columns not described in mobility/schemas.py {r.undocumented}")
+    return out
+
+
+# --------------------------------------------------------------------------------- documentation
+DUCKDB_TYPES = {pl.Float64: "DOUBLE", pl.Float32: "FLOAT", pl.Int8: "TINYINT", pl.Int16: "SMALLINT",
+                pl.Int32: "INTEGER", pl.Int64: "BIGINT", pl.UInt32: "UINTEGER", pl.String: "VARCHAR",
+                pl.Boolean: "BOOLEAN"}
+
+
+def duckdb_type(dtype: pl.DataType) -> str:
+    """The DuckDB type a column has in the catalog's views."""
+    if isinstance(dtype, pl.Datetime):
+        return "TIMESTAMP"
+    if isinstance(dtype, pl.List):
+        return duckdb_type(dtype.inner) + "[]"
+    if isinstance(dtype, pl.Struct):
+        return "STRUCT(" + ", ".join(f"{f.name} {duckdb_type(f.dtype)}" for f in dtype.fields) + ")"
+    for k, v in DUCKDB_TYPES.items():
+        if dtype == k:
+            return v
+    return str(dtype).upper()
+
+
+BEGIN = "<!-- BEGIN GENERATED TABLES: python -m mobility.schemas --write docs/SCHEMA.md -->"
+END = "<!-- END GENERATED TABLES -->"
+
+
+def _cell(s: str) -> str:
+    return s.replace("|", "\\|").replace("\n", " ")
+
+
+def render_table(t: Table) -> str:
+    """The Markdown section of one table."""
+    lines = [f"### `{t.name}`", "", t.description, "",
+             f"One row per {t.row}" + (f"; key (with vehicle_id, mission_id): "
+                                      f"{', '.join(f'`{k}`' for k in t.key)}" if t.key else "")
+             + (f". Written by the asset `{t.asset}`." if t.asset else "."), ""]
+    if t.counts:
+        lines += [f"**Rows that count.** {t.counts}", ""]
+    lines += ["| column | type | unit | meaning |", "|---|---|---|---|"]
+    for c in t.columns:
+        name = f"`{c.name}`" if c.required else f"`{c.name}` ⁺"
+        lines.append(f"| {name} | {duckdb_type(c.dtype)} | {_cell(c.unit) or '–'} | {_cell(c.description)} |")
+    lines += [""]
+    return "\n".join(lines)
+
+
+def render_tables() -> str:
+    """The generated part of docs/SCHEMA.md: the overview, then a section per table."""
+    out = [BEGIN, "", "## Tables", "",
+           "Generated from `mobility/schemas.py` (the one place for table and column metadata; the "
+           "schema checks and the Dagster column schemas come from it too). Every table also starts "
+           "with `vehicle_id`, `mission_id` (VARCHAR). Columns marked ⁺ are written beyond the "
+           "contract: present where the code has them, with this type. Per-second tables are "
+           "1 Hz, one row per UTC second.", "",
+           "| table | one row per | written by | what it holds |", "|---|---|---|---|"]
+    for t in SPECS_LIST:
+        out.append(f"| [`{t.name}`](#{t.name}) | {t.row} | `{t.asset}` | {_cell(t.title)} |")
+    out.append("")
+    for t in SPECS_LIST:
+        out.append(render_table(t))
+    out.append(END)
+    return "\n".join(out)
+
+
+def render_into(text: str) -> str:
+    """``text`` (docs/SCHEMA.md) with the part between the markers replaced by
+    :func:`render_tables`. Raises ValueError if the markers are missing."""
+    i, j = text.find(BEGIN), text.find(END)
+    if i < 0 or j < i:
+        raise ValueError(f"the markers {BEGIN!r} … {END!r} are missing")
+    return text[:i] + render_tables() + text[j + len(END):]
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(prog="python -m mobility.schemas",
+                                 description="Print the generated table sections of docs/SCHEMA.md, "
+                                             "or write / check them in the file.")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--write", metavar="FILE", help="replace the generated part of FILE")
+    g.add_argument("--check", metavar="FILE", help="exit 1 if the generated part of FILE is stale")
+    a = ap.parse_args(argv)
+    if a.write or a.check:
+        p = Path(a.write or a.check)
+        text = p.read_text(encoding="utf-8")
+        new = render_into(text)
+        if a.check:
+            if new != text:
+                print(f"{p}: the table sections are not what mobility/schemas.py generates; run "
+                      f"python -m mobility.schemas --write {p}", file=sys.stderr)
+                return 1
+            return 0
+        if new != text:
+            p.write_text(new, encoding="utf-8")
+        return 0
+    sys.stdout.write(render_tables() + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -100,3 +100,10 @@ def test_every_can_frame_is_decoded_or_rejected(lake):
     assert can_rej.height == 1 and "7DF" in can_rej["reason"][0]
     sig = lake.read("can_signals", "equinox", "verified-second")
     assert sig.filter(pl.col("signal") == "EngineSpeed").height == N * 25
+
+
+def test_every_lake_table_and_column_is_documented(lake):
+    from mobility import schemas
+
+    assert set(lake.tables()) == set(schemas.SPECS)
+    assert schemas.lake_problems(lake) == []

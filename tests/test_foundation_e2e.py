@@ -45,6 +45,15 @@ def test_mission_materialises_with_closed_form_power(fleet):
     assert p["vehicle_id"].unique().to_list() == ["equinox"]
 
 
+def test_every_lake_table_and_column_is_documented(fleet):
+    from mobility import schemas
+
+    _, lake, _ = fleet
+    lk = Lake(str(lake))
+    assert set(lk.tables()) == set(schemas.SPECS)
+    assert schemas.lake_problems(lk) == []
+
+
 def test_catalog_serves_every_table(fleet):
     _, lake, _ = fleet
     con = connect(str(lake))
