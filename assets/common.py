@@ -5,6 +5,7 @@ import polars as pl
 
 from mobility import schemas
 from mobility.config import split_partition_key
+from mobility.markdown import markdown_table
 
 missions_partitions = dg.DynamicPartitionsDefinition(name="missions")
 
@@ -24,10 +25,7 @@ def md_preview(df: pl.DataFrame, n: int = 5, max_cols: int = 12) -> dg.MetadataV
         s = str(v)
         return s if len(s) <= 40 else s[:37] + "..."
 
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for row in head.iter_rows():
-        lines.append("| " + " | ".join(fmt(v) for v in row) + " |")
-    return dg.MetadataValue.md("\n".join(lines))
+    return dg.MetadataValue.md(markdown_table(cols, head.iter_rows(), fmt))
 
 
 def table_metadata(df: pl.DataFrame, path: str | None = None, **extra) -> dict:

@@ -76,10 +76,10 @@ def can_signals(context: dg.AssetExecutionContext, landing: LandingResource, lak
              pl.DataFrame(schema={"t_log_s": pl.Float64, "input": pl.String, "value": pl.Float64}))
     lk.write("can_gnss", v, m, can.gnss_pairs if can.gnss_pairs is not None else
              pl.DataFrame(schema={"t_log_s": pl.Float64, "gnss_utc_s": pl.Float64}))
-    lk.write("can_meta", v, m, pl.DataFrame({"frames": [can.frames],
+    lk.write("can_meta", v, m, pl.DataFrame({"frames": [can.n_frames],
                                              "start_utc": pl.Series([can.start_utc], dtype=schemas.UTC)}))
     return dg.MaterializeResult(
-        metadata=table_metadata(can.signals, path, frames=can.frames, rejects=can.rejects.height,
+        metadata=table_metadata(can.signals, path, frames=can.n_frames, rejects=can.rejects.height,
                                 stats=can.stats),
         check_results=[schema_check("can_signals", can.signals)],
     )
@@ -121,7 +121,7 @@ def frames_1hz(context: dg.AssetExecutionContext, landing: LandingResource, lake
     can = None
     if inputs.height:
         can = pipeline.CanStage(pl.DataFrame(), pl.DataFrame(), inputs, gnss if gnss.height else None,
-                                {"frames": int(meta["frames"][0])}, meta["start_utc"][0])
+                                {"n_frames": int(meta["frames"][0])}, meta["start_utc"][0])
     fr = pipeline.stage_frames(pipeline.GpsStage(fixes, pl.DataFrame(), {}), cfg, can)
     path = lk.write("frames_1hz", v, m, fr.frames)
     lk.write("mission_info", v, m, pipeline.info_table(fr.info))

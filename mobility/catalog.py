@@ -44,10 +44,10 @@ import os
 import shutil
 import tempfile
 import time
-import uuid
 
 import duckdb
 
+from mobility.io import temp_path
 from mobility.lake import Lake, check_table
 from mobility.schemas import TABLES
 
@@ -158,7 +158,7 @@ def rebuild_catalog(lake_root: str, tables: list[str] | None = None) -> dict:
     else:
         os.makedirs(lake.root, exist_ok=True)
         workdir = None
-        tmp = os.path.join(lake.root, f".{CATALOG_FILE}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
+        tmp = str(temp_path(os.path.join(lake.root, CATALOG_FILE)))
     views, empty = [], []
     try:
         con = duckdb.connect(tmp)

@@ -21,6 +21,7 @@ from pathlib import Path
 import polars as pl
 
 from mobility.config import check_id
+from mobility.io import atomic_write_parquet
 
 DATA_FILE = "data.parquet"
 TABLE_RE = re.compile(r"^[a-z][a-z0-9_]{0,63}$")
@@ -100,13 +101,7 @@ class Lake:
             self.fs.mv(tmp, final)
             return final
         os.makedirs(folder, exist_ok=True)
-        try:
-            out.write_parquet(tmp, statistics=True)
-            os.replace(tmp, final)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.remove(tmp)
-            raise
+        atomic_write_parquet(out, final, statistics=True)
         return final
 
     def exists(self, table: str, vehicle_id: str, mission_id: str) -> bool:

@@ -49,8 +49,8 @@ class CanStage:
     start_utc: dt.datetime | None = None
 
     @property
-    def frames(self) -> int:
-        return int(self.stats.get("frames", 0))
+    def n_frames(self) -> int:
+        return int(self.stats.get("n_frames", 0))
 
 
 def register(path: str | Path, vehicle_id: str | None = None, mission_id: str | None = None,
@@ -89,10 +89,10 @@ def stage_gps(mission: Mission, cfg: MissionConfig) -> GpsStage:
 def stage_can(mission: Mission, cfg: MissionConfig) -> CanStage:
     paths = mission.files_of("can:")
     empty = CanStage(schemas.empty(schemas.CAN_SIGNALS), schemas.empty(schemas.REJECTS), None, None,
-                     {"frames": 0, "files": 0})
+                     {"n_frames": 0, "files": 0})
     if not paths:
         return empty
-    from mobility.can import decode, gnss_time_pairs, load_dbcs, model_inputs, read_frames
+    from mobility.can import decode_logs, gnss_time_pairs, load_dbcs, model_inputs
 
     dbc_names = cfg.can.get("dbc")
     if dbc_names:
@@ -109,54 +109,10 @@ def stage_can(mission: Mission, cfg: MissionConfig) -> CanStage:
     else:
         dbc_paths = mission.files_of("dbc")
     dbcs = load_dbcs(dbc_paths) if dbc_paths else []
-    frames_parts, rejects_parts, stats = [], [], {"files": len(paths), "frames": 0, "per_file": {}}
-    start_utc = None
-    for p in paths:
-        fr = read_frames(p)
-        frames_parts.append(fr.frames.with_columns(pl.lit(str(p.relative_to(mission.path))).alias("source_file")))
-        rejects_parts.append(fr.rejects)
-        stats["frames"] += fr.frames.height
-        stats["per_file"][str(p.relative_to(mission.path))] = {
-            k: v for k, v in fr.stats.items() if isinstance(v, int | float | str)}
-        if start_utc is None and fr.stats.get("start_time_utc") is not None:
-            start_utc = fr.stats["start_time_utc"]
-    frames = pl.concat(frames_parts, how="vertical_relaxed").sort("t_log_s")
-    dec = decode(frames, dbcs)
-    signals = dec.signals
-    stats["decode"] = {k: v for k, v in dec.stats.items() if isinstance(v, int | float | str)}
-    rejects = pl.concat([_relative_sources(r, mission.path) for r in rejects_parts]
-                        + ([dec.rejects] if dec.rejects is not None else [])
-                        + [undecoded_rejects(frames, dec.stats)], how="diagonal_relaxed")
-    inputs = model_inputs(signals, cfg.can, dbcs)
-    pairs = gnss_time_pairs(signals)
-    return CanStage(signals, rejects, inputs, pairs, stats, start_utc)
-
-
-def undecoded_rejects(frames: pl.DataFrame, dec_stats: dict) -> pl.DataFrame:
-    """CAN frames that no DBC message (nor OBD-II, nor J1939 transport) decoded, as rejects, one
-    row per frame (its line or frame index, ``id#bytes``, the reason), so that decoded and rejected
-    frames add up to every frame of the log (CONTRACT §4). Vectorised: no Python per frame."""
-    und = dec_stats.get("undecoded_ids") or {}
-    if not und or frames.height == 0:
-        return schemas.empty(schemas.REJECTS)
-    keys = pl.DataFrame({"_k": list(und)})
-    ids = frames.select(pl.col("frame_id").unique())
-    ids = ids.with_columns(pl.Series("_hex", [f"{x:X}" for x in ids["frame_id"].to_list()]))
-    f = frames.join(ids, on="frame_id", how="left").with_columns(
-        pl.format("0x{}{}", pl.col("_hex"),
-                  pl.when(pl.col("is_extended")).then(pl.lit("x")).otherwise(pl.lit(""))).alias("_k"))
-    if "source_file" not in f.columns:
-        f = f.with_columns(pl.lit("").alias("source_file"))
-    if "line_no" not in f.columns:
-        f = f.with_row_index("line_no", offset=1)
-    g = f.join(keys, on="_k", how="semi")
-    return g.select(
-        pl.col("source_file").cast(pl.String),
-        pl.col("line_no").cast(pl.Int64),
-        pl.format("{}#{}", pl.col("_hex"), pl.col("data").bin.encode("hex").str.to_uppercase())
-        .str.slice(0, 200).alias("raw"),
-        pl.format("not decoded: no DBC message for id {}", pl.col("_k")).alias("reason"),
-    )
+    res = decode_logs(paths, dbcs, base_dir=mission.path)
+    inputs = model_inputs(res.signals, cfg.can, dbcs)
+    pairs = gnss_time_pairs(res.signals)
+    return CanStage(res.signals, res.rejects, inputs, pairs, res.stats, res.start_utc)
 
 
 def stage_frames(gps: GpsStage, cfg: MissionConfig, can: CanStage | None):
@@ -264,7 +220,7 @@ def run_mission(path: str | Path, vehicle_id: str | None = None,
     mission, cfg = register(path, vehicle_id, mission_id)
     gps = stage_gps(mission, cfg)
     can = stage_can(mission, cfg)
-    fr = stage_frames(gps, cfg, can if can.frames else None)
+    fr = stage_frames(gps, cfg, can if can.n_frames else None)
     power = stage_power(fr.frames, cfg, load_terrain_for(mission))
     aggs = stage_aggregates(fr.frames, power, cfg, fr.alignment)
     rejects = combine_rejects(gps.rejects, can.rejects)
@@ -282,6 +238,6 @@ def run_mission(path: str | Path, vehicle_id: str | None = None,
         "config": cfg,
         "mission": mission,
     }
-    out["missions"] = missions_row(mission, cfg, fixes=gps.fixes, can_frames=can.frames,
+    out["missions"] = missions_row(mission, cfg, fixes=gps.fixes, can_frames=can.n_frames,
                                    rejects=rejects.height)
     return out

@@ -23,15 +23,8 @@ def _fail(msg: str) -> int:
     return 2
 
 
-def _write_parquet(df, path: str) -> None:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
-    df.write_parquet(tmp)
-    os.replace(tmp, p)
-
-
 def cmd_nmea(a) -> int:
+    from mobility.io import atomic_write_parquet
     from mobility.nmea import read_nmea
 
     for f in a.files:
@@ -53,9 +46,9 @@ def cmd_nmea(a) -> int:
             print(f"warning: {w}", file=sys.stderr)
         return 0
     res = read_nmea(a.files, date=date, allow_no_checksum=a.allow_no_checksum)
-    _write_parquet(res.fixes, a.output)
+    atomic_write_parquet(res.fixes, a.output)
     if a.rejects:
-        _write_parquet(res.rejects, a.rejects)
+        atomic_write_parquet(res.rejects, a.rejects)
     print(f"{res.fixes.height} epochs -> {a.output}; {res.rejects.height} rejected lines"
           + (f" -> {a.rejects}" if a.rejects else ""), file=sys.stderr)
     for w in res.stats.get("warnings", []):
@@ -66,32 +59,24 @@ def cmd_nmea(a) -> int:
 def cmd_can(a) -> int:
     import polars as pl
 
-    from mobility.can import decode, load_dbcs, read_frames
+    from mobility.can import decode_logs, load_dbcs
+    from mobility.can.logs import R_UNDECODED
+    from mobility.io import atomic_write_parquet
+    from mobility.pipeline import combine_rejects
 
     for f in [*a.files, *a.dbc]:
         if not Path(f).is_file():
             return _fail(f"{f}: no such file")
-    dbcs = load_dbcs(a.dbc)
-    from mobility.pipeline import combine_rejects, undecoded_rejects
-
-    sig_parts, rej_parts, n = [], [], 0
-    for f in a.files:
-        fr = read_frames(f)
-        frames = fr.frames.with_columns(pl.lit(str(f)).alias("source_file"))
-        dec = decode(frames, dbcs)
-        sig_parts.append(dec.signals)
-        und = undecoded_rejects(frames, dec.stats)
-        rej_parts += [fr.rejects, dec.rejects, und]
-        if und.height:
-            print(f"warning: {f}: {und.height} frames of {und['reason'].n_unique()} ids not decoded by "
-                  "any DBC message (listed in the rejects)", file=sys.stderr)
-        n += fr.frames.height
-    signals = pl.concat(sig_parts, how="vertical_relaxed")
-    rejects = combine_rejects(*rej_parts)
-    _write_parquet(signals, a.output)
+    res = decode_logs(a.files, load_dbcs(a.dbc))
+    rejects = combine_rejects(res.rejects)
+    und = rejects.filter(pl.col("reason").str.starts_with(R_UNDECODED))
+    for (f,), g in und.group_by("source_file", maintain_order=True):
+        print(f"warning: {f}: {g.height} frames of {g['reason'].n_unique()} ids not decoded by "
+              "any DBC message (listed in the rejects)", file=sys.stderr)
+    atomic_write_parquet(res.signals, a.output)
     if a.rejects:
-        _write_parquet(rejects, a.rejects)
-    print(f"{n} frames, {signals.height} signal samples -> {a.output}; "
+        atomic_write_parquet(rejects, a.rejects)
+    print(f"{res.stats['n_frames']} frames, {res.signals.height} signal samples -> {a.output}; "
           f"{rejects.height} frames rejected or not decoded", file=sys.stderr)
     return 0
 

@@ -22,6 +22,7 @@ from mobility.config import load_mission
 from mobility.errors import InputError
 from mobility.lake import Lake
 from mobility.landing import scan_landing
+from mobility.markdown import markdown_table
 from mobility.pipeline import missions_row
 from resources import build_resources
 
@@ -60,10 +61,7 @@ class IngestSummary:
                         "E+ kWh", "E- kWh", "err avg+ %"]
                 con.close()
                 if rows:
-                    data = [[("" if x is None else str(x)) for x in r] for r in rows]
-                    w = [max(len(c), *(len(r[i]) for r in data)) for i, c in enumerate(cols)]
-                    lines.append("  ".join(c.ljust(w[i]) for i, c in enumerate(cols)))
-                    lines.extend("  ".join(r[i].ljust(w[i]) for i in range(len(cols))) for r in data)
+                    lines.append(markdown_table(cols, rows, lambda x: "" if x is None else str(x), align=True))
         except Exception as e:  # the summary is a convenience; never hide the ingest result
             lines.append(f"(summary table unavailable: {e})")
         for k, msg in self.failed.items():

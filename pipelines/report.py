@@ -3,6 +3,9 @@ from pathlib import Path
 
 import duckdb
 
+from mobility.io import atomic_write_bytes, atomic_write_text
+from mobility.markdown import markdown_table
+
 
 def _md(con, sql: str) -> str:
     cur = con.execute(sql)
@@ -16,9 +19,7 @@ def _md(con, sql: str) -> str:
             return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
         return str(v)
 
-    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    out += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
-    return "\n".join(out)
+    return markdown_table(cols, rows, fmt)
 
 
 QUERIES = {
@@ -70,13 +71,9 @@ def write_report(lake: str | Path) -> Path:
             curves = {f"{v}/{m}": g for (v, m), g in sub.group_by(["vehicle_id", "mission_id"],
                                                                   maintain_order=True)}
             png = lake / f"report_exceedance_{vtype}.png"
-            png.write_bytes(exceedance_png(curves))
+            atomic_write_bytes(png, exceedance_png(curves))
             parts.append(f"![{vtype}]({png.name})\n")
     except Exception as e:  # the plots are a convenience; the tables above are the report
         parts.append(f"(plots not available: {e})")
     con.close()
-    out = lake / "report.md"
-    tmp = out.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(parts))
-    tmp.replace(out)
-    return out
+    return atomic_write_text(lake / "report.md", "\n".join(parts))

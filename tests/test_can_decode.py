@@ -68,7 +68,7 @@ def test_every_value_equals_cantools_random_payloads(dbc):
     bad = [(k, got[k], exp[k]) for k in exp if not (got[k] == exp[k] or (np.isnan(got[k]) and np.isnan(exp[k])))]
     assert not bad, bad[:5]
     assert res.rejects.height == fails  # e.g. multiplexer values the DBC does not define
-    assert res.stats["decoded_frames"] == frames.height - fails
+    assert res.stats["n_decoded_frames"] == frames.height - fails
 
 
 def test_short_frames_are_rejected_like_cantools():
@@ -132,6 +132,6 @@ def test_stats_coverage_and_undecoded_ids():
     m = db.messages[0]
     rows = [(0.0, "0", m.frame_id, False, 8, bytes(8), 1), (0.1, "0", 0x555, False, 2, b"\x01\x02", 2)]
     res = decode(pl.DataFrame(rows, schema=FRAMES, orient="row"), [db], obd2=False)
-    assert res.stats["decoded_frames"] == 1
+    assert res.stats["n_decoded_frames"] == 1
     assert res.stats["undecoded_ids"] == {"0x555": 1}
     assert res.stats["coverage"] == 0.5

@@ -7,12 +7,17 @@ Public API (others depend on exactly this):
     decode(frames, dbcs, *, obd2=True, j1939=True) -> DecodeResult
     model_inputs(signals, can_cfg, dbcs) -> pl.DataFrame
     gnss_time_pairs(signals) -> pl.DataFrame | None
+    decode_logs(paths, dbcs, base_dir=None) -> DecodedLogs   (read + tag + sort + decode + undecoded
+                                                              rejects of a set of logs: the mission
+                                                              stage and ``mobility can``)
 """
 from mobility.can.decoder import DecodeResult, decode, load_dbcs
 from mobility.can.formats import FRAMES, CanLog, iter_frames, read_frames, sniff_can
+from mobility.can.logs import DecodedLogs, decode_logs, undecoded_rejects
 from mobility.can.mapping import MODEL_INPUTS, gnss_time_pairs, model_inputs
 
 __all__ = [
-    "FRAMES", "MODEL_INPUTS", "CanLog", "DecodeResult", "decode", "gnss_time_pairs", "iter_frames",
-    "load_dbcs", "model_inputs", "read_frames", "sniff_can",
+    "FRAMES", "MODEL_INPUTS", "CanLog", "DecodeResult", "DecodedLogs", "decode", "decode_logs",
+    "gnss_time_pairs", "iter_frames", "load_dbcs", "model_inputs", "read_frames", "sniff_can",
+    "undecoded_rejects",
 ]

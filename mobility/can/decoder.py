@@ -22,7 +22,7 @@ the DBCs with different layouts are not matched by PGN); then the built-in J1939
 name that lacks some of their signals gets those decoded too, e.g. the CSS demo DBC's EEC1 with
 only EngineSpeed still yields ActualEnginePercentTorque); then, with ``obd2=True``, OBD-II mode 01
 responses (`obd2`). J1939 BAM / RTS-CTS transport sessions are reassembled first (their TP.CM /
-TP.DT frames count as ``transport_frames``). ``j1939=False``: exact ids only, no transport
+TP.DT frames count as ``n_transport_frames``). ``j1939=False``: exact ids only, no transport
 reassembly, no built-in groups, no not-available nulls (plain cantools semantics).
 
 A DBC message matched by PGN decodes frames of any source address; caveat: a non-J1939 DBC with
@@ -286,8 +286,8 @@ def decode(frames: pl.DataFrame, dbcs: Iterable = (), *, obd2: bool = True, j193
 
     Returns signals (schema CAN_SIGNALS; rows grouped by message and signal, each group in frame
     order - sort by t_log_s if you need one time line; grouping keeps the decode fast and the
-    Parquet row groups small), stats (frames, frames_per_id,
-    decoded_frames, undecoded_ids {hex id: frames}, coverage = decoded share of frames, TP and
+    Parquet row groups small), stats (n_frames, frames_per_id,
+    n_decoded_frames, undecoded_ids {hex id: frames}, coverage = decoded share of frames, TP and
     OBD-II counts, match kinds per message) and rejects (frames whose DLC is shorter than the
     DBC message's, multiplexer values not in the DBC, ...).
     """
@@ -299,9 +299,9 @@ def decode(frames: pl.DataFrame, dbcs: Iterable = (), *, obd2: bool = True, j193
         source = str(frames["source_file"][0])
     frames = frames.select("t_log_s", "channel", "frame_id", "is_extended", "dlc", "data", "line_no")
     n_frames = frames.height
-    stats: dict = {"frames": n_frames}
+    stats: dict = {"n_frames": n_frames}
     if n_frames == 0:
-        stats.update(decoded_frames=0, coverage=None, frames_per_id={}, undecoded_ids={})
+        stats.update(n_decoded_frames=0, coverage=None, frames_per_id={}, undecoded_ids={})
         return DecodeResult(_empty_signals(), stats)
 
     tp_virtual = frames.clear()
@@ -402,8 +402,8 @@ def decode(frames: pl.DataFrame, dbcs: Iterable = (), *, obd2: bool = True, j193
         f"0x{f:X}{'x' if e else ''}": n for f, e, _m, n in und.iter_rows()
         if not (e and J.pgn_of(int(f)) in (J.TP_CM_PGN, J.TP_DT_PGN))
     }
-    stats["decoded_frames"] = int(decoded_mask_rows)
-    stats["transport_frames"] = tp_frames
+    stats["n_decoded_frames"] = int(decoded_mask_rows)
+    stats["n_transport_frames"] = tp_frames
     stats["coverage"] = (decoded_mask_rows + tp_frames) / n_frames
     stats["messages"] = match_kinds
     stats["signals"] = signals.height

@@ -88,7 +88,7 @@ def reassemble_tp(frames: pl.DataFrame) -> tuple[pl.DataFrame, dict]:
     is_cm = ext & (pgn == TP_CM_PGN)
     is_dt = ext & (pgn == TP_DT_PGN)
     sel = np.flatnonzero(is_cm | is_dt)
-    stats = {"tp_frames": int(sel.size), "tp_sessions": 0, "tp_incomplete": 0}
+    stats = {"n_tp_frames": int(sel.size), "tp_sessions": 0, "tp_incomplete": 0}
     empty = frames.clear()
     if sel.size == 0:
         return empty, stats

@@ -94,6 +94,6 @@ def decode_obd2(t, channel, frame_id, mat: np.ndarray, lengths: np.ndarray) -> t
                 "t_log_s": t[r], "channel": channel[r], "frame_id": frame_id[r].astype(np.uint32),
                 "message": "OBD2", "signal": name, "value": vals, "unit": unit,
             }, schema_overrides={"channel": pl.String}))
-    stats = {"obd2_frames": int(n), "obd2_decoded_frames": int(decoded.sum()), "obd2_other": int(n - decoded.sum())}
+    stats = {"n_obd2_frames": int(n), "n_obd2_decoded_frames": int(decoded.sum()), "obd2_other": int(n - decoded.sum())}
     df = pl.concat(parts) if parts else None
     return df, stats, decoded

@@ -1,0 +1,93 @@
+"""One way to decode a set of CAN logs (mobility.can.decode_logs), used by the mission stage and by
+``mobility can``: a log split into two files decodes to what the whole log does (and to comma.ai's
+own wheel speeds), every frame is decoded or rejected, and the stage and the CLI give the same
+tables for the same files."""
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import can
+import numpy as np
+import polars as pl
+import pytest
+from polars.testing import assert_frame_equal
+
+from mobility.can import decode_logs, load_dbcs, model_inputs, read_frames
+from mobility.can.logs import R_UNDECODED
+from mobility.pipeline import combine_rejects, register, stage_can
+from pipelines.cli import main as cli_main
+
+DATA = Path(__file__).parent / "data"
+DBC = DATA / "comma2k19" / "toyota_wheel_speeds.dbc"
+C2K = DATA / "comma2k19" / "Example_1" / "b0c9d2329ad1606b_2018-08-02--08-34-47" / "40" / "processed_log" / "CAN"
+WHEELS = {"wheel_speed_rpm": ["WHEEL_SPEEDS.WHEEL_SPEED_FL", "WHEEL_SPEEDS.WHEEL_SPEED_FR",
+                              "WHEEL_SPEEDS.WHEEL_SPEED_RL", "WHEEL_SPEEDS.WHEEL_SPEED_RR"]}
+
+
+@pytest.fixture(scope="module")
+def rav4(tmp_path_factory):
+    """comma2k19 raw_can bus 0 as candump text: the whole log, and the same frames in two files
+    (first and second half in time), with a few lines that must be rejected in the second file."""
+    t = np.load(C2K / "raw_can" / "t")
+    src = np.load(C2K / "raw_can" / "src")
+    addr = np.load(C2K / "raw_can" / "address")
+    data = np.load(C2K / "raw_can" / "data")
+    sel = src == 0
+    lines = [f"({ti:.6f}) can0 {a:03X}#{d.ljust(8, bytes(1)).hex().upper()}\n"
+             for ti, a, d in zip(t[sel], addr[sel], data[sel])]
+    d = tmp_path_factory.mktemp("rav4")
+    (d / "whole.log").write_text("".join(lines))
+    half = len(lines) // 2
+    (d / "part1.log").write_text("".join(lines[:half]))
+    (d / "part2.log").write_text("".join(lines[half:]) + "(1533219300.000000) can0 123#R\nnot a frame\n")
+    return d
+
+
+def _sorted(signals: pl.DataFrame) -> pl.DataFrame:
+    return signals.sort("message", "signal", "t_log_s", maintain_order=True)
+
+
+def test_two_files_decode_as_the_whole_log_and_match_comma_speed(rav4):
+    dbs = load_dbcs([DBC])
+    whole = decode_logs([rav4 / "whole.log"], dbs)
+    split = decode_logs([rav4 / "part1.log", rav4 / "part2.log"], dbs, base_dir=rav4)
+    assert_frame_equal(_sorted(split.signals), _sorted(whole.signals))
+    # files in any order: frames are put in time order before decoding
+    assert_frame_equal(decode_logs([rav4 / "part2.log", rav4 / "part1.log"], dbs).signals,
+                       decode_logs([rav4 / "part1.log", rav4 / "part2.log"], dbs).signals)
+    # independent reference: comma's processed_log speed = the mean of the four wheel speeds (m/s)
+    ws = model_inputs(split.signals, WHEELS, dbs).filter(pl.col("input") == "wheel_speed_mps").sort("t_log_s")
+    np.testing.assert_allclose(ws["t_log_s"].to_numpy(), np.load(C2K / "speed" / "t"), atol=1e-6)
+    np.testing.assert_allclose(ws["value"].to_numpy(), np.load(C2K / "speed" / "value").ravel(), atol=1e-9)
+    # every frame is counted: python-can reads as many messages; decoded + undecoded = frames
+    assert split.stats["n_frames"] == sum(1 for _ in can.LogReader(str(rav4 / "whole.log")))
+    und = split.rejects.filter(pl.col("reason").str.starts_with(R_UNDECODED))
+    assert split.stats["decode"]["n_decoded_frames"] + und.height == split.stats["n_frames"]
+    assert set(split.stats["per_file"]) == {"part1.log", "part2.log"}
+    p2 = split.stats["per_file"]["part2.log"]
+    assert p2["n_frames"] == read_frames(rav4 / "part2.log").frames.height and p2["messages"] == p2["n_frames"] + 1
+    # rejects name their file relative to base_dir, with the line in that file
+    bad = split.rejects.filter(~pl.col("reason").str.starts_with(R_UNDECODED)).sort("line_no")
+    n2 = len((rav4 / "part2.log").read_text().splitlines())
+    assert bad.select("source_file", "line_no", "reason").rows() == [
+        ("part2.log", n2 - 1, "remote frame"), ("part2.log", n2, "unparsed candump line")]
+    assert set(und["source_file"].unique()) == {"part1.log", "part2.log"}
+
+
+def test_mission_stage_and_cli_give_the_same_tables(rav4, tmp_path, straight_mission, capsys):
+    mdir = straight_mission(tmp_path / "landing")
+    for f in ("part1.log", "part2.log"):
+        shutil.copy(rav4 / f, mdir / f)
+    shutil.copy(DBC, mdir / DBC.name)
+    stage = stage_can(*register(mdir))
+    out, rej = tmp_path / "signals.parquet", tmp_path / "rejects.parquet"
+    files = [str(mdir / "part1.log"), str(mdir / "part2.log")]
+    assert cli_main(["can", *files, "--dbc", str(mdir / DBC.name), "-o", str(out), "--rejects", str(rej)]) == 0
+    assert_frame_equal(pl.read_parquet(out), stage.signals)
+    cli_rej = pl.read_parquet(rej).with_columns(pl.col("source_file").str.strip_prefix(f"{mdir}/"))
+    assert_frame_equal(cli_rej, combine_rejects(stage.rejects))
+    assert stage.n_frames == decode_logs(files, load_dbcs([DBC])).stats["n_frames"]
+    err = capsys.readouterr().err
+    assert f"{stage.n_frames} frames, {stage.signals.height} signal samples" in err
+    assert f"warning: {mdir}/part1.log: " in err and "ids not decoded by any DBC message" in err
