@@ -131,9 +131,88 @@ def cmd_ui(a) -> int:
     env = dict(os.environ)
     env.setdefault("DAGSTER_HOME", str(root / ".dagster_home"))
     Path(env["DAGSTER_HOME"]).mkdir(parents=True, exist_ok=True)
-    cmd = ["dagster", "dev", "-h", "127.0.0.1", "-p", str(a.port), "-w", str(root / "workspace.yaml")]
-    print(f"DAGSTER_HOME={env['DAGSTER_HOME']} {' '.join(cmd)}", file=sys.stderr)
+    # the dagster of this interpreter's environment, whether or not the venv is on PATH
+    cmd = [sys.executable, "-m", "dagster", "dev", "-h", "127.0.0.1", "-p", str(a.port),
+           "-w", str(root / "workspace.yaml")]
+    print(f"DAGSTER_HOME={env['DAGSTER_HOME']} dagster dev -h 127.0.0.1 -p {a.port}", file=sys.stderr)
     return subprocess.call(cmd, env=env, cwd=root)
+
+
+def _sql_statements(text: str) -> list[str]:
+    """Split SQL text into statements at semicolons outside quotes and comments."""
+    out, cur, q, i = [], [], None, 0
+    while i < len(text):
+        ch = text[i]
+        if q:
+            cur.append(ch)
+            if ch == q:
+                q = None
+        elif ch in "'\"":
+            q = ch
+            cur.append(ch)
+        elif text.startswith("--", i):
+            j = text.find("\n", i)
+            j = len(text) if j < 0 else j
+            i = j
+            continue
+        elif ch == ";":
+            out.append("".join(cur).strip())
+            cur = []
+        else:
+            cur.append(ch)
+        i += 1
+    out.append("".join(cur).strip())
+    return [s for s in out if s]
+
+
+def cmd_sql(a) -> int:
+    """SQL over the fleet catalog, read-only (DuckDB of the installed version; no CLI needed)."""
+    import duckdb
+
+    path = Path(a.lake) / "fleet.duckdb"
+    if not path.is_file():
+        return _fail(f"{path}: no fleet catalog here (ingest a landing first: mobility ingest LANDING --lake {a.lake})")
+    con = duckdb.connect(str(path), read_only=True)
+    con.execute(f"set file_search_path = '{str(Path(a.lake).resolve()).replace(chr(39), chr(39) * 2)}'")
+    if a.query:
+        text = a.query
+    elif a.file:
+        text = Path(a.file).read_text(encoding="utf-8")
+    elif not sys.stdin.isatty():
+        text = sys.stdin.read()
+    else:  # interactive: one statement per ';'
+        print(f"fleet catalog {path} (read-only). End statements with ';', quit with Ctrl-D or .quit",
+              file=sys.stderr)
+        buf = ""
+        while True:
+            try:
+                line = input("sql> " if not buf else "...> ")
+            except EOFError:
+                print(file=sys.stderr)
+                return 0
+            if line.strip() in (".quit", ".exit", "\\q"):
+                return 0
+            buf += line + "\n"
+            if ";" in line:
+                for stmt in _sql_statements(buf):
+                    try:
+                        _show(con, stmt, a.max_rows)
+                    except duckdb.Error as e:
+                        print(f"error: {e}", file=sys.stderr)
+                buf = ""
+    for stmt in _sql_statements(text):
+        try:
+            _show(con, stmt, a.max_rows)
+        except duckdb.Error as e:
+            return _fail(f"SQL error: {str(e).splitlines()[0]}")
+    return 0
+
+
+def _show(con, stmt: str, max_rows: int) -> None:
+    rel = con.sql(stmt)
+    if rel is None:  # a statement without a result (SET, PRAGMA ...)
+        return
+    rel.show(max_rows=max_rows, max_width=10_000)
 
 
 def cmd_simulate(a) -> int:
@@ -174,6 +253,14 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("-o", "--output", required=True)
     c.add_argument("--rejects")
     c.set_defaults(fn=cmd_can)
+    q = sub.add_parser("sql", help="SQL over the fleet catalog (fleet.duckdb), read-only",
+                       description="Run SQL over <lake>/fleet.duckdb read-only: -c QUERY, a FILE, "
+                       "statements on standard input, or an interactive prompt.")
+    q.add_argument("--lake", default="mobility-demo/lake", help="lake folder (default mobility-demo/lake)")
+    q.add_argument("-c", "--query", help="SQL statement(s) to run")
+    q.add_argument("file", nargs="?", help="a file of SQL statements")
+    q.add_argument("--max-rows", type=int, default=40, help="rows shown per result (default 40)")
+    q.set_defaults(fn=cmd_sql)
     u = sub.add_parser("ui", help="serve the Dagster UI on 127.0.0.1 (dagster dev)")
     u.add_argument("--port", type=int, default=3000)
     u.set_defaults(fn=cmd_ui)

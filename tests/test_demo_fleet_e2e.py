@@ -14,8 +14,13 @@ pytestmark = pytest.mark.slow  # the demo fleet is simulated and ingested once (
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    base = tmp_path_factory.mktemp("demo")
+def demo_base(tmp_path_factory):
+    return tmp_path_factory.mktemp("demo")
+
+
+@pytest.fixture(scope="module")
+def demo(demo_base):
+    base = demo_base
     keys = build_sample_fleet(base / "landing", seed=3, scale=0.2)
     with dg.instance_for_test() as instance:
         summary = ingest(base / "landing", base / "lake", progress=False, instance=instance)
@@ -83,3 +88,40 @@ def test_validation_table_trimble_patrol_beats_the_thesis(demo):
     trimble = v.filter(pl.col("mission_id") == "d2-patrol-trimble")
     assert trimble["n"][0] > 200
     assert trimble["ape_avg_positive"][0] < 0.20  # thesis, Trimble 132: 20 %
+
+
+def _readme_blocks(lang: str) -> list[str]:
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.S)
+
+
+def test_readme_sql_examples_run_as_written_against_the_demo_output(demo, demo_base, capsys):
+    """Every statement of the README's ``sql`` blocks runs through ``mobility sql`` on the demo's
+    lake and returns rows (issue 13: the README's SQL path must work from a fresh venv)."""
+    from pipelines.cli import _sql_statements
+    from pipelines.cli import main as cli
+
+    lake = demo_base / "lake"
+    stmts = [s for block in _readme_blocks("sql") for s in _sql_statements(block)]
+    assert len(stmts) >= 3
+    for s in stmts:
+        assert cli(["sql", "--lake", str(lake), "-c", s]) == 0, s
+        out = capsys.readouterr().out
+        assert "│" in out, (s, out)
+        assert demo[3].sql(s).fetchall(), s
+
+
+def test_readme_python_example_runs_on_a_demo_mission(demo, demo_base):
+    """The README's ``python`` block runs as written, with the demo folder where it says."""
+    lake = demo_base / "lake"
+    (block,) = _readme_blocks("python")
+    code = block.replace('"mobility-demo/landing/', f'"{lake.parent}/landing/')
+    assert code != block, "the README's example no longer names a demo mission path"
+    ns: dict = {}
+    exec(compile(code, "README.md", "exec"), ns)  # noqa: S102
+    out = ns["out"]
+    assert out["power_1hz"].height > 100 and out["mission_summary"].height == 1
+
