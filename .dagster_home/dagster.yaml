@@ -6,3 +6,5 @@ concurrency:
     default_limit: 1         # the `catalog` pool: one writer of fleet.duckdb at a time
 telemetry:
   enabled: false
+run_monitoring:
+  enabled: true              # fails a mission run past its dagster/max_runtime tag (MOBILITY_MISSION_TIMEOUT_S)

@@ -18,7 +18,7 @@ from mobility.errors import InputError
 from mobility.resistance import MR_MODELS
 from mobility.vehicles import Vehicle, load_vehicle
 
-ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+ID_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")  # always fullmatch (a trailing \n passes $)
 STEP_CONVENTIONS = ("thesis", "fastsim")
 GPS_LAG_SOURCES = ("config", "default", "auto")
 
@@ -31,7 +31,7 @@ KNOWN_KEYS = {
 
 def check_id(value: str, what: str = "id") -> str:
     """Validate a vehicle or mission id (CONTRACT §3): ``[A-Za-z0-9][A-Za-z0-9_-]{0,63}``."""
-    if not isinstance(value, str) or not ID_RE.match(value):
+    if not isinstance(value, str) or not ID_RE.fullmatch(value):
         raise InputError(None, f"invalid {what} {value!r}: must match [A-Za-z0-9][A-Za-z0-9_-]{{0,63}}")
     return value
 

@@ -12,6 +12,7 @@ Which seconds count (every table states it; all frames are 1 Hz, one row = 1 s):
 """
 from __future__ import annotations
 
+import datetime as dt
 import math
 from collections.abc import Sequence
 
@@ -24,6 +25,12 @@ from mobility.schemas import DUTY_CYCLE, EXCEEDANCE, MISSION_SUMMARY, conform, e
 
 TERMS = ("p_mr_kw", "p_grade_kw", "p_inertia_kw", "p_drag_kw", "p_drawbar_kw")
 MAX_STEP_S = 5.0  # a sample never stands for more than this (the frames split segments at gaps)
+
+
+def _nan_to_null(df: pl.DataFrame) -> pl.DataFrame:
+    """A value that cannot be computed (no second counted, a ratio over zero) is NULL in a table,
+    never NaN: SQL aggregates skip NULL, while one NaN makes a fleet average NaN."""
+    return df.with_columns(pl.col(c).fill_nan(None) for c, t in df.schema.items() if t.is_float())
 
 
 def sample_seconds(frames: pl.DataFrame) -> pl.DataFrame:
@@ -81,7 +88,7 @@ def duty_cycle(power: pl.DataFrame, frames: pl.DataFrame | None, bins_kw: Sequen
     thesis bins ``mobility.vehicles.THESIS_BINS_KW``: < −9, −9…−6, …, 15…20, > 20 kW). One row per
     bin, empty bins included. ``share`` = seconds / all counted seconds: with bins that cover the
     real line (first −inf, last +inf) the shares sum to 1; narrower bins leave the uncovered
-    share out. No counted second → shares NaN.
+    share out. No counted second → shares NULL.
     """
     edges = np.asarray([float(b) for b in bins_kw])
     if edges.size < 2 or np.any(np.diff(edges) <= 0):
@@ -93,8 +100,8 @@ def duty_cycle(power: pl.DataFrame, frames: pl.DataFrame | None, bins_kw: Sequen
     seconds = np.bincount(idx[inside], weights=w[inside], minlength=edges.size - 1).astype(float)
     total = float(w.sum())
     share = seconds / total if total else np.full(seconds.size, math.nan)
-    return conform(pl.DataFrame({"bin_lo_kw": edges[:-1], "bin_hi_kw": edges[1:], "seconds": seconds,
-                                 "share": share}), DUTY_CYCLE, "duty_cycle")
+    return _nan_to_null(conform(pl.DataFrame({"bin_lo_kw": edges[:-1], "bin_hi_kw": edges[1:],
+                                              "seconds": seconds, "share": share}), DUTY_CYCLE, "duty_cycle"))
 
 
 def exceedance(power: pl.DataFrame, frames: pl.DataFrame | None, *, step_kw: float = 0.5,
@@ -157,6 +164,34 @@ def _num(v) -> float | None:
     return None if v is None else float(v)
 
 
+MOTION_FLAGS = ("|a|>", "speed_spike")  # mobility.frames' reasons that say the *speed* is impossible
+
+
+def _impossible_speed_seconds(frames: pl.DataFrame, lag_s) -> pl.Series:
+    """UTC seconds whose *unshifted* GPS speed (``speed_gps_mps``) the frames flag as impossible.
+
+    The motion checks of a frame row t (``gps_flag`` |a| > A, speed_spike) are made on the
+    lag-shifted speed, i.e. on the receiver's samples around t + L: the raw samples at t + ⌊L⌋ and
+    t + ⌈L⌉ are left out. Flags of the fix's quality (HDOP, satellites) concern the positions and
+    heights, not the Doppler speed over ground, and do not remove a sample from the distance
+    (they do remove the second's power from the energy: its grade rests on the heights). Without
+    a ``gps_flag`` column, every second with ``gps_ok`` false (and its raw sample) is left out."""
+    empty = pl.Series("utc", [], dtype=frames.schema.get("utc", pl.Datetime("us")))
+    if frames.height == 0 or ("gps_flag" not in frames.columns and "gps_ok" not in frames.columns):
+        return empty
+    lag = float(lag_s) if isinstance(lag_s, int | float) and math.isfinite(lag_s) else 0.0
+    shifts = {math.floor(lag), math.ceil(lag)}
+    if "gps_flag" in frames.columns:
+        flag = pl.col("gps_flag").fill_null("")
+        bad = frames.filter(pl.any_horizontal(flag.str.contains(f, literal=True) for f in MOTION_FLAGS))["utc"]
+    else:
+        bad = frames.filter(~pl.col("gps_ok").fill_null(True))["utc"]
+        shifts.add(0)
+    if bad.len() == 0:
+        return empty
+    return pl.concat([bad + dt.timedelta(seconds=k) for k in sorted(shifts)]).unique()
+
+
 def mission_summary(frames: pl.DataFrame, power: pl.DataFrame, cfg,
                     alignment: Alignment | None = None) -> pl.DataFrame:
     """One MISSION_SUMMARY row (CONTRACT §5). Which seconds count, column by column:
@@ -176,13 +211,17 @@ def mission_summary(frames: pl.DataFrame, power: pl.DataFrame, cfg,
     - distance_km and the NREL metrics (characteristic_accel_mps2, aerodynamic_speed_mps,
       kinetic_intensity_per_km, stops_per_km, idle_share): ``drive_metrics`` over every frame row
       with a GPS speed (``speed_gps_mps``, before the lag shift; stops and idling need the stopped
-      seconds), Δt from ``utc``, never differenced across a
+      seconds) whose speed is not flagged impossible (``_impossible_speed_seconds``: |a| > A or a
+      speed spike never counts; the neighbours are differenced across it with the real Δt, up to
+      ``gap_split_s``), Δt from ``utc``, never differenced across a
       ``segment`` change (if the column exists) nor across a null speed. Height differences for the
       potential-energy term are the trapezoid ½(dh/dt_i + dh/dt_{i+1})·Δt of the smoothed ``dhdt_mps`` (Eq. 9's 5 s running mean; raw
       GPS altitude noise would dominate Σ a_i), null dh/dt = flat.
     - median_hdop, share_hdop_over_max (HDOP > cfg.hdop_max): over frame seconds with an HDOP.
     - gps_lag_s, can_clock_offset_s, can_clock_drift: from ``alignment`` (the frames stage's
       :class:`mobility.clock.Alignment`); without one, gps_lag_s is cfg.gps_lag_s and the clock null.
+
+    A value that cannot be computed (no moving second, zero distance, one fix) is NULL, never NaN.
     """
     n_frames = frames.height
     ws = sample_seconds(frames)
@@ -205,14 +244,19 @@ def mission_summary(frames: pl.DataFrame, power: pl.DataFrame, cfg,
         # independent of the lag)
         vcol = "speed_gps_mps" if "speed_gps_mps" in frames.columns else "speed_mps"
         fd = frames.filter(pl.col(vcol).is_not_null() & pl.col(vcol).is_not_nan())
+        fd = fd.filter(~pl.col("utc").is_in(_impossible_speed_seconds(
+            frames, alignment.gps_lag_s if alignment is not None else getattr(cfg, "gps_lag_s", None)).implode()))
         t = ((fd["utc"] - frames["utc"][0]).dt.total_microseconds() / 1e6).to_numpy()
         v = fd[vcol].to_numpy()
         dhdt = (fd["dhdt_mps"].fill_null(0.0).fill_nan(0.0).to_numpy()
                 if "dhdt_mps" in fd.columns else np.zeros(fd.height))
         h = (np.concatenate([[0.0], np.cumsum(0.5 * (dhdt[:-1] + dhdt[1:]) * np.diff(t))])
              if fd.height else np.zeros(0))
-        seg = fd["segment"].to_numpy() if "segment" in fd.columns else None
-        dm = drive_metrics(v, elevation_m=h, time_s=t, segment=seg)
+        seg = (fd["segment"].cast(pl.Float64).to_numpy() if "segment" in fd.columns
+               else np.zeros(fd.height))  # a null segment (NaN) breaks its pairs, as before
+        # a removed stretch is bridged only as far as the frames bridge a gap (gap_split_s)
+        split = np.concatenate([[0], np.cumsum(np.diff(t) > getattr(cfg, "gap_split_s", MAX_STEP_S))])
+        dm = drive_metrics(v, elevation_m=h, time_s=t, segment=seg * (fd.height + 1) + split)
         n_days = frames["utc"].dt.date().n_unique()
     else:
         dm = drive_metrics(np.zeros(0))
@@ -254,4 +298,5 @@ def mission_summary(frames: pl.DataFrame, power: pl.DataFrame, cfg,
         "can_clock_offset_s": _num(alignment.can_clock_offset_s if alignment is not None else None),
         "can_clock_drift": _num(alignment.can_clock_drift if alignment is not None else None),
     }
-    return conform(pl.DataFrame([row], schema=MISSION_SUMMARY), MISSION_SUMMARY, "mission_summary")
+    return _nan_to_null(conform(pl.DataFrame([row], schema=MISSION_SUMMARY), MISSION_SUMMARY,
+                                "mission_summary"))

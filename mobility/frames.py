@@ -27,8 +27,9 @@ into the ``frames_1hz`` table (mobility.schemas.FRAMES_1HZ, plus extras). Decisi
    are), running mean over ``cfg.elevation_filter_s`` seconds (window shrunk symmetrically at
    segment ends), then the central difference (thesis Sec. 4.3.10: 5 s, elevation offset 0 s).
    Grade = dh/dt / v with the unshifted GPS speed (same time base), where moving and v ≥ 0.5 m/s.
-   Heading: receiver course (circular mean) or the bearing of the central displacement, corrected
-   from grid to true north; null where not moving. Turning radius: circle through three points
+   Heading: receiver course (circular mean) or the geodesic bearing of the central displacement
+   (``geodesic_bearing_deg``: right across the antimeridian and near the poles); null where not
+   moving. The UTM zone of a track across the antimeridian is the one at 180° (``centre_lon_deg``). Turning radius: circle through three points
    spaced >= max(10 m, 2 s of travel) along the track (Haugen 2002 three-point method, thesis Sec. 4.2.4), only where
    moving. Moving: hysteresis on speed, on at >= 0.5 m/s, off below 0.2 m/s.
 5. **Quality**: ``gps_flag`` lists the reasons (comma separated): ``no_epoch``, ``no_fix``,
@@ -57,7 +58,7 @@ from functools import lru_cache
 
 import numpy as np
 import polars as pl
-from pyproj import Transformer
+from pyproj import Geod, Transformer
 
 from mobility.clock import Alignment, CanTiming, GpsSpeeds, align, plain
 from mobility.config import MissionConfig
@@ -106,11 +107,33 @@ def _utm_scale(x_m):
     return 0.9996 * (1.0 + e * e / (2 * EARTH_R_M ** 2))
 
 
-def _convergence_deg(lat_deg, lon_deg, epsg):
-    """Meridian convergence γ (deg): true bearing = grid bearing + γ, γ ≈ atan(tan(Δλ)·sin φ)."""
-    lon0 = ((epsg % 100) - 1) * 6 - 180 + 3
-    dl = np.radians(np.asarray(lon_deg, float) - lon0)
-    return np.degrees(np.arctan(np.tan(dl) * np.sin(np.radians(np.asarray(lat_deg, float)))))
+_GEOD = Geod(ellps="WGS84")
+
+
+def geodesic_bearing_deg(lat1_deg, lon1_deg, lat2_deg, lon2_deg):
+    """True bearing (deg from north, clockwise, in [0, 360)) of the WGS 84 geodesic from point 1 to
+    point 2, at its middle: the circular mean of the forward azimuth at 1 and at 2 (pyproj
+    ``Geod.inv``: az12, and az21 + 180°). Geodesic, so right across the antimeridian and near the
+    poles, where a bearing in one UTM zone plus the meridian convergence is not (a zone far from
+    the track, meridians converging within the central difference). NaN where the points coincide."""
+    az12, az21, dist = _GEOD.inv(np.asarray(lon1_deg, float), np.asarray(lat1_deg, float),
+                                 np.asarray(lon2_deg, float), np.asarray(lat2_deg, float))
+    a1, a2 = np.radians(az12), np.radians(np.asarray(az21) + 180.0)
+    mean = np.degrees(np.arctan2(np.sin(a1) + np.sin(a2), np.cos(a1) + np.cos(a2))) % 360.0
+    return np.where(np.asarray(dist) > 0, mean, np.nan)
+
+
+def centre_lon_deg(lon_deg) -> float:
+    """Centre of the longitudes' bounding box, taken across the antimeridian when that is the
+    shorter way round (179.99°E and 179.99°W centre on 180°, not on 0°)."""
+    lon = np.asarray(lon_deg, float)
+    lon = lon[np.isfinite(lon)]
+    lo, hi = float(lon.min()), float(lon.max())
+    if hi - lo <= 180.0:
+        return 0.5 * (lo + hi)
+    w = lon % 360.0  # [0, 360): a track across 180° is contiguous here
+    c = 0.5 * (float(w.min()) + float(w.max()))
+    return c - 360.0 if c >= 180.0 else c
 
 
 # --------------------------------------------------------------------------- numeric helpers
@@ -431,8 +454,7 @@ def heights_and_projection(f: pl.DataFrame) -> tuple[pl.DataFrame, int, bool]:
                                    pl.col("alt_msl_m")).alias("_h"))
     has_hae = f.filter(pl.col("_valid") & pl.col("alt_hae_m").is_not_null()).height > 0
     fv = f.filter(pl.col("_valid"))
-    epsg = utm_epsg(0.5 * (fv["lat_deg"].min() + fv["lat_deg"].max()),
-                    0.5 * (fv["lon_deg"].min() + fv["lon_deg"].max()))
+    epsg = utm_epsg(0.5 * (fv["lat_deg"].min() + fv["lat_deg"].max()), centre_lon_deg(fv["lon_deg"].to_numpy()))
     x, y = project(f["lat_deg"].fill_null(np.nan).to_numpy(), f["lon_deg"].fill_null(np.nan).to_numpy(), epsg)
     return f.with_columns(pl.Series("x_m", x), pl.Series("y_m", y)), epsg, has_hae
 
@@ -537,8 +559,8 @@ class Track:
 
 def track(g: SecondGrid, kin: Kinematics, speed_gps_mps: np.ndarray, epsg: int) -> Track:
     """Moving (hysteresis), grade = dh/dt / v with the unshifted GPS speed where moving and
-    v ≥ V_ON_MPS, heading (receiver course, else the bearing of the central displacement, grid to
-    true north; only where moving) and the three-point turning radius (module docstring, step 4)."""
+    v ≥ V_ON_MPS, heading (receiver course, else the geodesic bearing of the central displacement;
+    only where moving) and the three-point turning radius (module docstring, step 4)."""
     mov = moving_hysteresis(kin.speed_mps)
     moving = mov == 1.0
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -548,8 +570,8 @@ def track(g: SecondGrid, kin: Kinematics, speed_gps_mps: np.ndarray, epsg: int) 
     p, q = _neighbours(np.isfinite(X), g.seg)
     ok = np.isfinite(X) & (p >= 0) & (q >= 0)
     hd_pos = np.full(len(X), np.nan)
-    hd_pos[ok] = (np.degrees(np.arctan2(X[q[ok]] - X[p[ok]], Y[q[ok]] - Y[p[ok]]))
-                  + _convergence_deg(g.arr("lat_deg")[ok], g.arr("lon_deg")[ok], epsg)) % 360
+    la, lo = g.arr("lat_deg"), g.arr("lon_deg")
+    hd_pos[ok] = geodesic_bearing_deg(la[p[ok]], lo[p[ok]], la[q[ok]], lo[q[ok]])
     heading = np.where(np.isfinite(course), course, hd_pos)
     heading = np.where(moving, heading, np.nan)
     radius_m = turning_radius(X, Y, g.seg, moving, speed_mps=speed_gps_mps)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,8 +63,9 @@ def register(path: str | Path, vehicle_id: str | None = None, mission_id: str | 
 
     check_id(vehicle_id, "vehicle_id")
     check_id(mission_id, "mission_id")
-    cfg = load_mission(p / "mission.toml")
-    return scan_mission(p, vehicle_id, mission_id, hash_cache), cfg
+    mission = scan_mission(p, vehicle_id, mission_id, hash_cache)
+    mission.check()  # a refused file (special, dangling or outside link, unreadable): one line
+    return mission, load_mission(p / "mission.toml")
 
 
 def _relative_sources(df: pl.DataFrame, base: Path) -> pl.DataFrame:
@@ -99,13 +101,14 @@ def stage_can(mission: Mission, cfg: MissionConfig) -> CanStage:
         if isinstance(dbc_names, str):
             dbc_names = [dbc_names]
         dbc_paths = []
-        for n in dbc_names:
-            q = (mission.path / n).resolve()
-            if mission.path.resolve() not in q.parents:
+        readable = {f.path for f in mission.files if f.kind != "refused"}
+        for n in dbc_names:  # a file of the mission, so the landing's rules for links apply to it
+            rel = os.path.normpath(str(n)).replace(os.sep, "/") if isinstance(n, str) else ""
+            if not rel or os.path.isabs(rel) or rel == ".." or rel.startswith("../"):
                 raise InputError(mission.path / "mission.toml", f"[can] dbc {n!r} is outside the mission folder")
-            if not q.is_file():
+            if rel not in readable:
                 raise InputError(mission.path / "mission.toml", f"[can] dbc {n!r} not found in the mission folder")
-            dbc_paths.append(q)
+            dbc_paths.append(mission.path / rel)
     else:
         dbc_paths = mission.files_of("dbc")
     dbcs = load_dbcs(dbc_paths) if dbc_paths else []

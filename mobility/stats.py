@@ -35,7 +35,7 @@ by the magnitude of the average measured values"; Trimble 20 %, Garmin 41 %):
 - share_pos_pred, share_pos_meas: share of the seconds with pred > 0 / meas > 0 (thesis: 56 % / 55 %).
 
 Statistics that are undefined (n < 2 for a std, zero variance for a correlation, zero mean for
-cv_rmse) are NaN.
+cv_rmse) are NaN from ``segment_stats`` and NULL in the ``validation`` table.
 """
 from __future__ import annotations
 
@@ -126,4 +126,6 @@ def validation(frames: pl.DataFrame | None, power: pl.DataFrame) -> pl.DataFrame
     if "gear" in df.columns:
         for g in sorted(df["gear"].drop_nulls().unique().to_list()):
             rows.append(stats(df.filter(pl.col("gear") == g), f"gear_{int(g)}"))
-    return conform(pl.DataFrame(rows, schema=VALIDATION_ALL), VALIDATION, "validation")
+    out = conform(pl.DataFrame(rows, schema=VALIDATION_ALL), VALIDATION, "validation")
+    # undefined statistics are NULL in the table (SQL aggregates skip them; a NaN poisons them)
+    return out.with_columns(pl.col(c).fill_nan(None) for c, t in out.schema.items() if t.is_float())

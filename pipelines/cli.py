@@ -90,8 +90,8 @@ def cmd_ingest(a) -> int:
     print(summary.table())
     for key, msg in summary.failed.items():
         print(f"mobility: error: {key}: {msg}", file=sys.stderr)
-    bad = bool(summary.failed or summary.problems)  # failed missions or refused folders: bad input
-    return 2 if bad and not a.keep_going else 0
+    # failed missions, refused folders or a catalog not rebuilt: exit 2 (the rest was ingested)
+    return 2 if not summary.ok and not a.keep_going else 0
 
 
 def cmd_demo(a) -> int:
@@ -120,7 +120,7 @@ def cmd_demo(a) -> int:
     print(f"DuckDB catalog : {lake / 'fleet.duckdb'}   (duckdb -readonly {lake / 'fleet.duckdb'})")
     print(f"report         : {report}")
     print(f"done in {time.time() - t0:.1f} s")
-    return 0 if not summary.failed else 2
+    return 0 if summary.ok else 2
 
 
 def cmd_ui(a) -> int:
@@ -273,6 +273,11 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["simulate"]:  # its own parser (argparse.REMAINDER would not pass --help on)
+        from mobility.simulate import main_simulate
+
+        return main_simulate(argv[1:])
     a = parser().parse_args(argv)
     try:
         return a.fn(a)

@@ -6,8 +6,12 @@ catalog is rebuilt once at the end. A mission that fails (bad input) gets a ``mi
 ``status = "error"`` and the message, and the others go on. Uses the instance in ``$DAGSTER_HOME``
 when that is set (so the UI shows the runs), else a temporary one.
 """
+import contextlib
 import os
+import re
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +25,7 @@ from assets.mission import MISSION_ASSETS
 from mobility.config import load_mission
 from mobility.errors import InputError
 from mobility.lake import Lake
-from mobility.landing import scan_landing
+from mobility.landing import check_lake_outside_landing, scan_landing
 from mobility.markdown import markdown_table
 from mobility.pipeline import missions_row
 from resources import build_resources
@@ -34,7 +38,13 @@ class IngestSummary:
     skipped: list[str] = field(default_factory=list)
     failed: dict[str, str] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+    catalog_error: str | None = None
     seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """No mission failed, no folder refused, the catalog rebuilt."""
+        return not (self.failed or self.problems or self.catalog_error)
 
     def table(self) -> str:
         lines = [f"ingested {len(self.done)} mission(s), unchanged {len(self.skipped)}, "
@@ -75,15 +85,98 @@ LOG_LEVEL = os.environ.get("MOBILITY_LOG_LEVEL", "CRITICAL")
 QUIET = {"loggers": {"console": {"config": {"log_level": LOG_LEVEL}}}}
 
 
-def _error_message(result) -> str:
-    for ev in result.all_events:
+# A mission that runs longer than this fails alone (a hung read, a pathological input); 0 = no limit.
+MISSION_TIMEOUT_S = float(os.environ.get("MOBILITY_MISSION_TIMEOUT_S", "1800"))
+
+
+OS_ERROR_RE = re.compile(r"^\[Errno \d+\] (?P<what>.*?)(?:: '(?P<path>.*)')?$")
+
+
+class MissionTimeout(Exception):  # noqa: N818 - the name says what happened
+    """Raised inside a mission run when it exceeds its time limit."""
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float, what: str):
+    """Raise ``MissionTimeout`` in the running code after ``seconds`` (SIGALRM: main thread of a
+    POSIX process only; elsewhere no limit). A blocking system call (a read that never returns) is
+    interrupted too."""
+    if not seconds or seconds <= 0 or threading.current_thread() is not threading.main_thread() \
+            or not hasattr(signal, "setitimer"):
+        yield
+        return
+
+    def _raise(signum, frame):
+        raise MissionTimeout(f"{what}: not finished within {seconds:g} s (MOBILITY_MISSION_TIMEOUT_S); "
+                             "stopped, the other missions go on")
+
+    old = signal.signal(signal.SIGALRM, _raise)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def one_line(exc: BaseException, where: str | Path) -> str:
+    """One sentence for any exception of one mission, naming the file (or the mission folder):
+    ``InputError`` says itself; an OS error names its path; anything else is named with its type."""
+    if isinstance(exc, InputError | MissionTimeout):
+        return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    if isinstance(exc, OSError):
+        path = exc.filename or where
+        return f"{path}: {exc.strerror or exc}"
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{where}: unexpected {type(exc).__name__}{': ' + text if text else ''}"
+
+
+def error_message(result, where: str | Path = "") -> str:
+    """One line from a failed Dagster run (an ``ExecuteInProcessResult`` or a list of its events):
+    the failing step's innermost error (InputError as itself; other errors prefixed with the
+    mission folder and the step)."""
+    events = result.all_events if hasattr(result, "all_events") else result
+    for ev in events:
         if ev.is_step_failure:
             err = ev.event_specific_data.error
             while err.cause is not None:
                 err = err.cause
-            msg = err.message.strip().splitlines()[-1] if err.message.strip() else err.cls_name
-            return msg.split(": ", 1)[1] if msg.startswith(("mobility.errors.InputError", "InputError")) else msg
-    return "run failed"
+            lines = [x for x in (err.message or "").strip().splitlines() if x.strip()]
+            msg = lines[-1].strip() if lines else err.cls_name
+            for cls in ("mobility.errors.InputError", "InputError", "pipelines.ingest.MissionTimeout",
+                        "MissionTimeout"):
+                if msg.startswith(cls + ": "):
+                    return msg[len(cls) + 2:]
+            os_err = OS_ERROR_RE.match(msg.split(": ", 1)[1] if msg.startswith(err.cls_name + ": ") else msg)
+            if os_err:  # "[Errno 28] No space left on device: '/lake/...'" -> "/lake/...: No space ..."
+                return f"{os_err['path'] or where}: {os_err['what']}"
+            return f"{where}: step {ev.step_key} failed: {msg}"
+    return f"{where}: run failed"
+
+
+def record_failure(lake: str | Path, mission, msg: str) -> str | None:
+    """Write the failed mission's ``missions`` row (status 'error', the one-line message). Never
+    raises: a failure to record (disk full...) is returned as one line."""
+    from mobility.landing import Mission, scan_mission
+
+    try:
+        if not isinstance(mission, Mission):
+            mission = Mission(*mission)
+        try:
+            full = scan_mission(mission.path, mission.vehicle_id, mission.mission_id, hash=True)
+        except Exception:  # noqa: BLE001 - the row is written even if the folder cannot be read
+            full = mission
+        cfg = None
+        if not full.refused:
+            try:
+                cfg = load_mission(full.path / "mission.toml")
+            except Exception:  # noqa: BLE001 - a config that cannot be read is the error itself
+                cfg = None
+        Lake(str(lake)).write("missions", full.vehicle_id, full.mission_id,
+                              missions_row(full, cfg, status="error", error=msg))
+        return None
+    except Exception as e:  # noqa: BLE001
+        return f"could not record the failure of {mission.key}: {one_line(e, lake)}"
 
 
 def _instance() -> dg.DagsterInstance:
@@ -93,9 +186,15 @@ def _instance() -> dg.DagsterInstance:
 
 
 def ingest(landing: str | Path, lake: str | Path, *, force: bool = False, progress: bool = True,
-           instance: dg.DagsterInstance | None = None) -> IngestSummary:
+           instance: dg.DagsterInstance | None = None, timeout_s: float | None = None) -> IngestSummary:
+    """Materialise every new or changed mission; each fails alone (any exception, a refused file,
+    ``timeout_s`` exceeded: default ``MOBILITY_MISSION_TIMEOUT_S``) with its ``missions`` row and one
+    line; the catalog is rebuilt at the end whatever failed. Raises ``InputError`` only for a lake
+    inside the landing (or the reverse)."""
     t0 = time.time()
     landing, lake = str(landing), str(lake)
+    check_lake_outside_landing(landing, lake)
+    timeout_s = MISSION_TIMEOUT_S if timeout_s is None else timeout_s
     summary = IngestSummary(lake=lake)
     scan = scan_landing(landing)
     summary.problems = scan.problems
@@ -127,31 +226,36 @@ def ingest(landing: str | Path, lake: str | Path, *, force: bool = False, progre
     for m in todo:
         if bar:
             bar.set_description(m.key)
-        try:
-            res = dg.materialize(MISSION_ASSETS, partition_key=m.key, resources=resources,
-                                 instance=instance, raise_on_error=False, run_config=QUIET)
+        try:  # whatever goes wrong with one mission, it fails alone
+            m.check()  # a refused file: fail before any run, the file never opened
+            with time_limit(timeout_s, str(m.path)):
+                res = dg.materialize(MISSION_ASSETS, partition_key=m.key, resources=resources,
+                                     instance=instance, raise_on_error=False, run_config=QUIET)
             ok = res.success
-            msg = None if ok else _error_message(res)
-        except InputError as e:
-            ok, msg = False, str(e)
+            msg = None if ok else error_message(res, m.path)
+        except Exception as e:  # noqa: BLE001 - any error of one mission is that mission's
+            ok, msg = False, one_line(e, m.path)
         if ok:
             summary.done.append(m.key)
         else:
             summary.failed[m.key] = msg
-            try:
-                cfg = load_mission(m.path / "mission.toml")
-            except InputError:
-                cfg = None
-            from mobility.landing import scan_mission
-
-            full = scan_mission(m.path, m.vehicle_id, m.mission_id)
-            lk.write("missions", m.vehicle_id, m.mission_id,
-                     missions_row(full, cfg, status="error", error=msg))
+            problem = record_failure(lake, m, msg)
+            if problem:
+                summary.problems.append(problem)
+                print(f"mobility: error: {problem}", file=sys.stderr)
         if bar:
             bar.update(1)
     if bar:
         bar.close()
-    dg.materialize([fleet_catalog], resources=resources, instance=instance, run_config=QUIET)
+    try:
+        res = dg.materialize([fleet_catalog], resources=resources, instance=instance, run_config=QUIET,
+                             raise_on_error=False)
+        if not res.success:
+            summary.catalog_error = error_message(res, Path(lake) / "fleet.duckdb")
+    except Exception as e:  # noqa: BLE001
+        summary.catalog_error = one_line(e, Path(lake) / "fleet.duckdb")
+    if summary.catalog_error:
+        print(f"mobility: error: catalog not rebuilt: {summary.catalog_error}", file=sys.stderr)
     summary.seconds = time.time() - t0
     return summary
 

@@ -201,4 +201,4 @@ def test_mission_summary_days_and_empty_power():
     r = mission_summary(frames, power.clear(), CFG).row(0, named=True)
     assert r["distance_km"] == pytest.approx(0.003)
     assert r["avg_daily_travel_km"] == pytest.approx(0.0015)  # spans two UTC dates
-    assert math.isnan(r["avg_positive_power_kw"]) and r["positive_energy_kwh"] == 0.0
+    assert r["avg_positive_power_kw"] is None and r["positive_energy_kwh"] == 0.0  # NULL, never NaN

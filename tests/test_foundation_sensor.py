@@ -4,12 +4,13 @@ import json
 import dagster as dg
 
 from pipelines.definitions import landing_sensor
-from resources import LandingResource
+from resources import LakeResource, LandingResource
 
 
 def _eval(instance, landing, cursor=None):
     ctx = dg.build_sensor_context(instance=instance, cursor=cursor,
-                                  resources={"landing": LandingResource(root=str(landing))})
+                                  resources={"landing": LandingResource(root=str(landing)),
+                                             "lake": LakeResource(root=str(landing.parent / "lake"))})
     return landing_sensor(ctx), ctx
 
 

@@ -74,7 +74,7 @@ def test_validation_segments_and_filters():
     assert n == {"all": 4, "positive": 3, "gear_2": 3, "gear_3": 1}
     g2 = v.filter(pl.col("segment") == "gear_2").row(0, named=True)
     assert g2["rmse_kw"] == pytest.approx(math.sqrt(2))
-    assert math.isnan(v.filter(pl.col("segment") == "gear_3")["std_pred_kw"].item())
+    assert v.filter(pl.col("segment") == "gear_3")["std_pred_kw"].item() is None  # n = 1: NULL, never NaN
 
 
 def test_no_measured_power_gives_empty_frame():

@@ -53,6 +53,9 @@ class DecodeResult:
     rejects: pl.DataFrame = field(default_factory=lambda: pl.DataFrame(schema=REJECTS))
 
 
+CANTOOLS_SUFFIXES = (".dbc", ".kcd", ".sym", ".arxml", ".cdd")
+
+
 def load_dbcs(paths) -> list[cantools.database.Database]:
     """Load CAN databases (DBC, or any format cantools reads); a cantools Database passes
     through. Raises `InputError` naming the file that cannot be loaded."""
@@ -68,9 +71,12 @@ def load_dbcs(paths) -> list[cantools.database.Database]:
             raise InputError(p, "CAN database (DBC) not found")
         db = None
         err = None
+        # cantools picks the format from the extension; a file named otherwise (recognised as a DBC
+        # by its content, mobility.landing.sniff_file) is read as a DBC
+        fmt = None if p.suffix.lower() in CANTOOLS_SUFFIXES else "dbc"
         for strict in (True, False):
             try:
-                db = cantools.database.load_file(str(p), strict=strict)
+                db = cantools.database.load_file(str(p), database_format=fmt, strict=strict)
                 break
             except Exception as e:  # cantools raises ParseError, UnsupportedDatabaseFormatError, ...
                 err = e

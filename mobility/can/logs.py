@@ -16,6 +16,7 @@ import polars as pl
 
 from mobility.can.decoder import decode
 from mobility.can.formats import read_frames
+from mobility.errors import InputError
 from mobility.schemas import CAN_SIGNALS, REJECTS, empty
 
 R_UNDECODED = "not decoded: no DBC message for id"
@@ -50,9 +51,11 @@ def decode_logs(paths, dbcs, base_dir: str | Path | None = None) -> DecodedLogs:
         return DecodedLogs(empty(CAN_SIGNALS), empty(REJECTS), stats)
     frames_parts, rejects_parts = [], []
     start_utc = None
+    seen: list[tuple[str, pl.Series]] = []
     for p in paths:
         src = str(p.relative_to(base_dir)) if base_dir is not None else str(p)
         log = read_frames(p)
+        _refuse_copies(p, log.frames, seen, src)
         frames_parts.append(log.frames.with_columns(pl.lit(src).alias("source_file")))
         rejects_parts.append(_relative_sources(log.rejects, base_dir))
         stats["n_frames"] += log.frames.height
@@ -65,6 +68,23 @@ def decode_logs(paths, dbcs, base_dir: str | Path | None = None) -> DecodedLogs:
     rejects = pl.concat(rejects_parts + ([dec.rejects] if dec.rejects is not None else [])
                         + [undecoded_rejects(frames, dec.stats)], how="diagonal_relaxed")
     return DecodedLogs(dec.signals, rejects, stats, start_utc)
+
+
+def _refuse_copies(path: Path, frames: pl.DataFrame, seen: list, src: str) -> None:
+    """Refuse a CAN log that repeats another of the set (a copied file, a log and a part of it):
+    read twice, every one of its frames would count twice in ``can_signals``, with no column to
+    tell the copies apart. Frames are the same when time, channel, id and data are; a log is a
+    copy when at least half of the smaller one's distinct frames are in the other."""
+    if frames.height == 0:
+        return
+    key = frames.select("t_log_s", "channel", "frame_id", "data").hash_rows(seed=17).unique()
+    for other, okey in seen:
+        dup = int(key.is_in(okey).sum())
+        if dup and dup >= 0.5 * min(key.len(), okey.len()):
+            raise InputError(path, f"{dup} of its {key.len()} distinct CAN frames (time, channel, id, "
+                             f"data) are also in {other}: the same log twice; remove one copy (read "
+                             "twice it would double can_signals)")
+    seen.append((src, key))
 
 
 def _relative_sources(df: pl.DataFrame, base: str | Path | None) -> pl.DataFrame:
