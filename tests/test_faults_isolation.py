@@ -96,10 +96,10 @@ def test_bad_missions_fail_alone_and_never_change_the_good_ones(tmp_path, faults
     shutil.copytree(good_landing, landing, symlinks=True)
     expect = _bad_cases(straight_mission, landing, tmp_path)
 
-    ref = ingest(good_landing, tmp_path / "good" / "lake", progress=False, timeout_s=20)
+    ref = ingest(good_landing, tmp_path / "good" / "lake", progress=False, timeout_s=12)
     assert sorted(ref.done) == sorted(f"{v}.m" for v in GOOD) and ref.ok
     t0 = time.time()
-    s = ingest(landing, tmp_path / "mixed" / "lake", progress=False, timeout_s=20)
+    s = ingest(landing, tmp_path / "mixed" / "lake", progress=False, timeout_s=12)
     assert time.time() - t0 < 300  # nothing hung: the FIFO and /dev/zero were never opened
 
     # every good mission ingested, every bad one failed, with its own one line
@@ -132,6 +132,7 @@ def test_bad_missions_fail_alone_and_never_change_the_good_ones(tmp_path, faults
     assert good_rows == 3
 
 
+@pytest.mark.slow
 def test_a_failed_mission_does_not_stop_the_ingest_and_the_exit_code_says_so(tmp_path, faults, capsys,
                                                                             straight_mission):
     """Fast case of the above through the command line: an unexpected exception in a step and a
@@ -184,6 +185,7 @@ def test_the_catalog_error_is_one_line_and_the_missions_stay(tmp_path, monkeypat
     assert Lake(str(lake)).read("power_1hz", "a-good", "m").height > 0
 
 
+@pytest.mark.slow
 def test_failed_run_in_dagster_records_the_mission_row(tmp_path, faults, straight_mission):
     """The Dagster run path (the sensor's runs, the UI): a failed mission run gets its missions
     row from the run-failure sensor, as `mobility ingest` writes it, and a catalog rebuild."""
