@@ -178,7 +178,7 @@ def test_a_can_log_given_twice_is_refused_not_doubled(tmp_path, nmea_track, writ
     (d / "b.log").write_text(_candump(200, t0=1323990100.0))  # another stretch of the bus
     cfg = load_mission(d / "mission.toml")
     one = stage_can(find_mission(tmp_path, "veh", "m"), cfg)
-    assert one.frames == 400
+    assert one.n_frames == 400
     for copy, text in (("copy.log", _candump(200)), ("part.log", _candump(120))):
         (d / copy).write_text(text)
         with pytest.raises(InputError) as e:
