@@ -230,121 +230,201 @@ def _curve_limit(route: Route, a_lat: float, b: float) -> np.ndarray:
 
 def drive(vehicle: Vehicle, route: Route, phases: list, *, ci_route: np.ndarray, coarse_route: np.ndarray,
           opts: DriveOptions, seed: int) -> dict[str, np.ndarray]:
-    """Run the driver/vehicle model; returns per-time-step arrays (time step ``opts.dt``)."""
-    rng = np.random.default_rng([seed, 11])
-    dt = opts.dt
-    dtr = drivetrain_for(vehicle)
-    m = vehicle.mass_kg
-    W = vehicle.weight_n
-    gmax = len(dtr.gears) if opts.max_gear is None else min(opts.max_gear, len(dtr.gears))
-    gam = [0.0] + [g.gamma * opts.gamma_factor for g in dtr.gears]
-    eff = [1.0] + [g.efficiency for g in dtr.gears]
-    gamma_w = P.gamma_wheels(vehicle) or 0.02
-    r_roll = dtr.rolling_radius_m
-    kw = 60.0 / (2 * math.pi * r_roll)  # wheel rpm per m/s
-    ovr = [0.0] + [dtr.overall(i) for i in range(1, len(dtr.gears) + 1)]
-    acc_k, acc_c = vehicle.accessory.kw_per_rpm, vehicle.accessory.kw
-    # route-side precomputation (python lists for fast scalar indexing)
-    R_route = np.where(route.curvature != 0, 1.0 / np.where(route.curvature != 0, route.curvature, 1.0), np.inf)
-    f_mr = mr_force_n(vehicle, ci_route, coarse_route, R_route, opts.antenna_x_m).tolist()
-    f_gr = (W * route.grade).tolist()
-    cos_h = np.cos(np.radians(route.course_deg - opts.wind_from_deg)).tolist()
-    vlim = _curve_limit(route, opts.a_lat_max_mps2, opts.curve_brake_mps2).tolist()
-    npts = len(f_mr)
-    L = route.length_m
-    inv_ds = 1.0 / route.ds
-    loop = route.loop
-    half_rho_cda = 0.5 * opts.rho_kg_m3 * vehicle.drag_coefficient * vehicle.frontal_area_m2
-    nmax = int(opts.max_duration_s / dt)
-    chunk = 1 << 16
-    wind = opts.wind_mps + ar1(rng, chunk, dt, opts.gust_mps, 5.0)
-    drvn = ar1(rng, chunk, dt, opts.driver_noise, 4.0)
-    cols = {k: [] for k in ("v", "a", "s", "gear", "engaged", "shifting", "slipping", "brake", "f_drive",
-                            "f_brake", "f_mr", "f_grade", "f_drag", "v_air", "gamma", "rpm", "phase", "stopped")}
-    v = 0.0
-    s = 0.0
-    gear = 0
-    next_gear = 0
-    shift_t = 0.0
-    rpm_e = dtr.idle_rpm
-    vref = 0.0
-    ip = 0
-    t = 0.0
-    i = 0
-    ph_t0 = 0.0
-    ph_s0 = 0.0
-    hold_t = 0.0
-    s_prev = 0.0
-    ramp_to = None
-    cyc_t = cyc_v = None
-    F_dbar = opts.drawbar_n
-    while ip < len(phases) and i < nmax:
-        if i and i % chunk == 0:
-            wind = opts.wind_mps + ar1(rng, chunk, dt, opts.gust_mps, 5.0)
-            drvn = ar1(rng, chunk, dt, opts.driver_noise, 4.0)
-        ph = phases[ip]
-        if i == 0 or ph_t0 < 0:
-            ph_t0, ph_s0, hold_t, ramp_to = t, s, 0.0, None
-            if isinstance(ph, Cycle):
-                cyc_t, cyc_v = np.asarray(ph.time_s, float), np.asarray(ph.speed_mps, float)
-        forced = getattr(ph, "gear", None)
-        # --- phase target and completion
-        done = False
+    """Run the driver/vehicle model; returns per-time-step arrays (time step ``opts.dt``).
+
+    Each step (:class:`_DriveLoop`): the phase's target speed and whether the phase is done
+    (``phase_target``); the driver's reference speed and desired acceleration (``driver``); the
+    resistive forces at the route position (``resistance``); gear and clutch (``gearbox``); the
+    wheel and brake forces within the engine's limits (``wheel_force``); the force balance
+    integrated over the step (``integrate``); the engine speed (``engine_speed``); the record.
+    """
+    loop = _DriveLoop(vehicle, route, ci_route, coarse_route, opts, seed)
+    loop.run(phases)
+    return loop.result()
+
+
+_COLUMNS = ("v", "a", "s", "gear", "engaged", "shifting", "slipping", "brake", "f_drive",
+            "f_brake", "f_mr", "f_grade", "f_drag", "v_air", "gamma", "rpm", "phase", "stopped")
+
+
+class _DriveLoop:
+    """The state of one :func:`drive` run and its steps (scalar Python floats: the loop runs once
+    per ``opts.dt``, and locals are read once per step)."""
+
+    CHUNK = 1 << 16  # noise samples drawn at a time
+    __slots__ = ("rng", "opts", "dt", "vehicle", "dtr", "m", "gmax", "gam", "eff", "gamma_w", "r_roll", "kw",
+                 "ovr", "acc_k", "acc_c", "half_rho_cda", "nmax", "rows", "f_mr", "f_gr", "cos_h", "vlim",
+                 "npts", "L", "inv_ds", "loop", "wind", "drvn",
+                 # state
+                 "v", "s", "s_prev", "t", "gear", "next_gear", "shift_t", "rpm_e", "vref", "ip", "i",
+                 "ph_t0", "ph_s0", "hold_t", "ramp_to", "cyc_t", "cyc_v")
+
+    def __init__(self, vehicle: Vehicle, route: Route, ci_route, coarse_route, opts: DriveOptions, seed: int):
+        self.rng = np.random.default_rng([seed, 11])
+        self.opts = opts
+        self.dt = opts.dt
+        self.vehicle = vehicle
+        self.dtr = dtr = drivetrain_for(vehicle)
+        self.m = vehicle.mass_kg
+        self.gmax = len(dtr.gears) if opts.max_gear is None else min(opts.max_gear, len(dtr.gears))
+        self.gam = [0.0] + [g.gamma * opts.gamma_factor for g in dtr.gears]
+        self.eff = [1.0] + [g.efficiency for g in dtr.gears]
+        self.gamma_w = P.gamma_wheels(vehicle) or 0.02
+        self.r_roll = dtr.rolling_radius_m
+        self.kw = 60.0 / (2 * math.pi * self.r_roll)  # wheel rpm per m/s
+        self.ovr = [0.0] + [dtr.overall(i) for i in range(1, len(dtr.gears) + 1)]
+        self.acc_k, self.acc_c = vehicle.accessory.kw_per_rpm, vehicle.accessory.kw
+        self._route_side(route, ci_route, coarse_route)
+        self.half_rho_cda = 0.5 * opts.rho_kg_m3 * vehicle.drag_coefficient * vehicle.frontal_area_m2
+        self.nmax = int(opts.max_duration_s / self.dt)
+        self._draw_noise()
+        self.rows: list[tuple] = []
+        # state
+        self.v = self.s = self.s_prev = self.t = 0.0
+        self.gear = self.next_gear = 0
+        self.shift_t = 0.0
+        self.rpm_e = dtr.idle_rpm
+        self.vref = 0.0
+        self.ip = self.i = 0
+        self.ph_t0 = self.ph_s0 = self.hold_t = 0.0
+        self.ramp_to = None
+        self.cyc_t = self.cyc_v = None
+
+    def _route_side(self, route: Route, ci_route, coarse_route) -> None:
+        """Per route point (python lists for fast scalar indexing): motion resistance and grade
+        force (N), cos of the course to the wind, the curve speed limit."""
+        opts = self.opts
+        R_route = np.where(route.curvature != 0, 1.0 / np.where(route.curvature != 0, route.curvature, 1.0), np.inf)
+        self.f_mr = mr_force_n(self.vehicle, ci_route, coarse_route, R_route, opts.antenna_x_m).tolist()
+        self.f_gr = (self.vehicle.weight_n * route.grade).tolist()
+        self.cos_h = np.cos(np.radians(route.course_deg - opts.wind_from_deg)).tolist()
+        self.vlim = _curve_limit(route, opts.a_lat_max_mps2, opts.curve_brake_mps2).tolist()
+        self.npts = len(self.f_mr)
+        self.L = route.length_m
+        self.inv_ds = 1.0 / route.ds
+        self.loop = route.loop
+
+    def _draw_noise(self) -> None:
+        """The next CHUNK samples of wind gusts (AR(1), 5 s) and driver noise (AR(1), 4 s)."""
+        o = self.opts
+        self.wind = o.wind_mps + ar1(self.rng, self.CHUNK, self.dt, o.gust_mps, 5.0)
+        self.drvn = ar1(self.rng, self.CHUNK, self.dt, o.driver_noise, 4.0)
+
+    def run(self, phases: list) -> None:
+        # the steps bound once (the loop runs hundreds of thousands of times)
+        phase_target, driver, resistance, gearbox = self.phase_target, self.driver, self.resistance, self.gearbox
+        wheel_force, integrate, engine_speed, record = self.wheel_force, self.integrate, self.engine_speed, \
+            self.rows.append
+        n_phases, nmax, dt = len(phases), self.nmax, self.dt
+        while self.ip < n_phases and self.i < nmax:
+            if self.i and self.i % self.CHUNK == 0:
+                self._draw_noise()
+            ph = phases[self.ip]
+            if self.i == 0 or self.ph_t0 < 0:
+                self.start_phase(ph)
+            forced = getattr(ph, "gear", None)
+            target, up, down, done = phase_target(ph, forced)
+            if done:
+                self.ip += 1
+                self.ph_t0 = -1.0
+                if self.ip >= n_phases:
+                    break
+                continue
+            idx, tgt, a_des = driver(target, up, down)
+            Fmr, Fgr, vair, Fdr, Fdb = resistance(idx)
+            Fres = Fmr + Fgr + Fdr + Fdb
+            stopped, shifting, slipping, engaged, rc = gearbox(tgt, a_des, forced)
+            g_eff, meq, Fw, Fb, target_rpm = wheel_force(stopped, shifting, slipping, engaged, rc, a_des, Fres)
+            a, v_new, Fb = integrate(stopped, Fw, Fb, Fres, meq)
+            engine_speed(engaged, target_rpm)
+            v, s = self.v, self.s
+            record((v, a, s, self.gear if not shifting else self.next_gear, engaged, shifting, slipping,
+                    Fb < -50.0 or stopped, Fw, Fb, Fmr, Fgr, Fdr + Fdb, vair, g_eff, self.rpm_e, self.ip, stopped))
+            self.s_prev = s
+            self.s = s + 0.5 * (v + v_new) * dt
+            self.v = v_new
+            self.t += dt
+            self.i += 1
+
+    def start_phase(self, ph) -> None:
+        self.ph_t0, self.ph_s0, self.hold_t, self.ramp_to = self.t, self.s, 0.0, None
+        if isinstance(ph, Cycle):
+            self.cyc_t, self.cyc_v = np.asarray(ph.time_s, float), np.asarray(ph.speed_mps, float)
+
+    def phase_target(self, ph, forced) -> tuple[float, float, float, bool]:
+        """(target speed m/s, rate up, rate down m/s², phase done) of the current phase."""
         if isinstance(ph, Cruise):
-            target = ph.speed_mps
-            up, down = ph.accel_mps2, ph.decel_mps2
-            if ph.distance_m is not None and s - ph_s0 >= ph.distance_m:
+            return self._cruise(ph)
+        if isinstance(ph, Ramp):
+            return self._ramp(ph, forced)
+        if isinstance(ph, Hold):
+            return self._hold(ph)
+        if isinstance(ph, Cycle):
+            return self._cycle()
+        raise TypeError(f"unknown phase {ph!r}")
+
+    def _cruise(self, ph: Cruise):
+        """Cruise at the phase speed until its distance, duration or route position is reached."""
+        s = self.s
+        done = False
+        if ph.distance_m is not None and s - self.ph_s0 >= ph.distance_m:
+            done = True
+        if ph.duration_s is not None and self.t - self.ph_t0 >= ph.duration_s:
+            done = True
+        if ph.until_route_s is not None and s > self.ph_s0 + 1.0:
+            L = self.L
+            a0 = (self.s_prev % L) if self.loop else self.s_prev
+            a1 = (s % L) if self.loop else s
+            u = ph.until_route_s
+            if (a0 < u <= a1) or (a1 < a0 and (u > a0 or u <= a1)):
                 done = True
-            if ph.duration_s is not None and t - ph_t0 >= ph.duration_s:
+        return ph.speed_mps, ph.accel_mps2, ph.decel_mps2, done
+
+    def _ramp(self, ph: Ramp, forced):
+        """Ramp to the phase speed (capped by the forced gear's rpm) until reached, its distance,
+        or a time-out."""
+        if self.ramp_to is None:
+            self.ramp_to = ph.to_speed_mps
+            if forced:
+                self.ramp_to = min(self.ramp_to, ph.rpm_cap * self.dtr.max_rpm / (self.kw * self.ovr[forced]))
+        ramp_to, vref, v = self.ramp_to, self.vref, self.v
+        done = False
+        if (ramp_to >= vref and v >= ramp_to - 0.05) or (ramp_to < vref and v <= ramp_to + 0.05):
+            done = True
+        if ph.max_distance_m is not None and self.s - self.ph_s0 >= ph.max_distance_m:
+            done = True
+        if self.t - self.ph_t0 > 3 * abs(ramp_to - vref) / max(ph.accel_mps2, 0.05) + 30:
+            done = True
+        return ramp_to, ph.accel_mps2, ph.accel_mps2, done
+
+    def _hold(self, ph: Hold):
+        """Stop and stand still for the phase duration."""
+        done = False
+        if self.v <= 1e-3:
+            self.hold_t += self.dt
+            if self.hold_t >= ph.duration_s:
                 done = True
-            if ph.until_route_s is not None and s > ph_s0 + 1.0:
-                a0 = (s_prev % L) if loop else s_prev
-                a1 = (s % L) if loop else s
-                u = ph.until_route_s
-                if (a0 < u <= a1) or (a1 < a0 and (u > a0 or u <= a1)):
-                    done = True
-        elif isinstance(ph, Ramp):
-            if ramp_to is None:
-                ramp_to = ph.to_speed_mps
-                if forced:
-                    ramp_to = min(ramp_to, ph.rpm_cap * dtr.max_rpm / (kw * ovr[forced]))
-            target = ramp_to
-            up = down = ph.accel_mps2
-            if (ramp_to >= vref and v >= ramp_to - 0.05) or (ramp_to < vref and v <= ramp_to + 0.05):
-                done = True
-            if ph.max_distance_m is not None and s - ph_s0 >= ph.max_distance_m:
-                done = True
-            if t - ph_t0 > 3 * abs(ramp_to - vref) / max(ph.accel_mps2, 0.05) + 30:
-                done = True
-        elif isinstance(ph, Hold):
+        return 0.0, 1.0, ph.decel_mps2, done
+
+    def _cycle(self):
+        """Follow a speed-time trace (the next step's speed) to its end."""
+        tc = self.t - self.ph_t0
+        done = tc >= self.cyc_t[-1]
+        return float(np.interp(tc + self.dt, self.cyc_t, self.cyc_v)), 50.0, 50.0, done
+
+    def driver(self, target: float, up: float, down: float) -> tuple[int, float, float]:
+        """(route index, target capped by the curve limit, desired acceleration): the reference
+        speed moves towards the target at the phase's rates; proportional control on it with the
+        driver's noise, plus feed-forward; the vehicle's acceleration limits."""
+        s, L, dt = self.s, self.L, self.dt
+        sw = (s % L) if self.loop else min(s, L)
+        idx = int(sw * self.inv_ds)
+        if idx >= self.npts:
+            idx = self.npts - 1
+        if not self.loop and s >= L - 0.5:
             target = 0.0
-            up, down = 1.0, ph.decel_mps2
-            if v <= 1e-3:
-                hold_t += dt
-                if hold_t >= ph.duration_s:
-                    done = True
-        elif isinstance(ph, Cycle):
-            tc = t - ph_t0
-            if tc >= cyc_t[-1]:
-                done = True
-            target = float(np.interp(tc + dt, cyc_t, cyc_v))
-            up = down = 50.0
-        else:
-            raise TypeError(f"unknown phase {ph!r}")
-        if done:
-            ip += 1
-            ph_t0 = -1.0
-            if ip >= len(phases):
-                break
-            continue
-        # --- position lookups
-        sw = (s % L) if loop else min(s, L)
-        idx = int(sw * inv_ds)
-        if idx >= npts:
-            idx = npts - 1
-        if not loop and s >= L - 0.5:
-            target = 0.0
-        tgt = min(target, vlim[idx])
+        tgt = min(target, self.vlim[idx])
+        vref = self.vref
         dv = tgt - vref
         step_up, step_dn = up * dt, down * dt
         if dv > step_up:
@@ -354,57 +434,83 @@ def drive(vehicle: Vehicle, route: Route, phases: list, *, ci_route: np.ndarray,
         vref_new = vref + dv
         if vref_new < 0:
             vref_new = 0.0
-        ji = i % chunk
-        vr_eff = vref_new * (1.0 + drvn[ji]) if vref_new > 0.5 else vref_new
-        a_des = (vref_new - vref) / dt + opts.k_speed * (vr_eff - v)
-        vref = vref_new
-        if a_des > vehicle.max_accel_mps2:
-            a_des = vehicle.max_accel_mps2
+        vr_eff = vref_new * (1.0 + self.drvn[self.i % self.CHUNK]) if vref_new > 0.5 else vref_new
+        a_des = (vref_new - vref) / dt + self.opts.k_speed * (vr_eff - self.v)
+        self.vref = vref_new
+        if a_des > self.vehicle.max_accel_mps2:
+            a_des = self.vehicle.max_accel_mps2
         elif a_des < -5.0:
             a_des = -5.0
-        # --- resistive forces
+        return idx, tgt, a_des
+
+    def resistance(self, idx: int) -> tuple[float, float, float, float, float]:
+        """(F_mr, F_grade, air speed, F_drag, F_drawbar) in N at route point ``idx``; motion
+        resistance and drawbar only while moving."""
+        v = self.v
         moving = v > 1e-3
-        Fmr = f_mr[idx] if moving else 0.0
-        Fgr = f_gr[idx]
-        vair = v + wind[ji] * cos_h[idx]
-        Fdr = half_rho_cda * vair * abs(vair)
-        Fdb = F_dbar if moving else 0.0
-        Fres = Fmr + Fgr + Fdr + Fdb
+        Fmr = self.f_mr[idx] if moving else 0.0
+        Fgr = self.f_gr[idx]
+        vair = v + self.wind[self.i % self.CHUNK] * self.cos_h[idx]
+        Fdr = self.half_rho_cda * vair * abs(vair)
+        Fdb = self.opts.drawbar_n if moving else 0.0
+        return Fmr, Fgr, vair, Fdr, Fdb
+
+    def gearbox(self, tgt: float, a_des: float, forced) -> tuple[bool, bool, bool, bool, float]:
+        """Gear choice (forced, or by engine speed with hysteresis), shifting (clutch open for
+        ``shift_time_s``), launch slip. Returns (stopped, shifting, slipping, engaged, engine rpm
+        coupled to the wheels)."""
+        v, dtr, kw, ovr, gear = self.v, self.dtr, self.kw, self.ovr, self.gear
         stopped = False
-        # --- gear / clutch
         if tgt <= 0.0 and v <= 0.05 and a_des <= 0.0:
             stopped = True
-            gear, shift_t = 0, 0.0
+            gear, self.shift_t = 0, 0.0
         else:
             if gear == 0:
                 gear = 1
-            if forced:
-                gd = forced
-                while gd > 1 and v * kw * ovr[gd] < dtr.idle_rpm + 150:
-                    gd -= 1
-            else:
-                gd = gear
-                rc = v * kw * ovr[gear]
-                if rc > dtr.up_rpm and gear < gmax:
-                    gd = gear + 1
-                elif gear > 1 and (v * kw * ovr[gear - 1] < dtr.down_rpm or rc < dtr.idle_rpm + 150):
-                    gd = gear - 1
-                if gd > gmax:
-                    gd = gmax
-            if gd != gear and shift_t <= 0.0:
-                shift_t = opts.shift_time_s
-                next_gear = gd
-        shifting = shift_t > 0.0
+            gd = self._desired_gear(gear, forced)
+            if gd != gear and self.shift_t <= 0.0:
+                self.shift_t = self.opts.shift_time_s
+                self.next_gear = gd
+        shifting = self.shift_t > 0.0
         if shifting:
-            shift_t -= dt
-            if shift_t <= 0.0:
-                gear = next_gear
-                shift_t = 0.0
+            self.shift_t -= self.dt
+            if self.shift_t <= 0.0:
+                gear = self.next_gear
+                self.shift_t = 0.0
+        self.gear = gear
         rc = v * kw * ovr[gear] if gear else 0.0
         slipping = (not stopped) and (not shifting) and gear >= 1 and rc < dtr.launch_rpm
         engaged = (not stopped) and (not shifting) and not slipping
-        g_eff = gam[gear] if (engaged or slipping) else gamma_w
-        meq = m * (1.0 + g_eff)
+        return stopped, shifting, slipping, engaged, rc
+
+    def _desired_gear(self, gear: int, forced) -> int:
+        """The forced gear (lowered while the engine would turn below idle + 150 rpm), else one up
+        above the up-shift rpm, one down where the lower gear stays below the down-shift rpm (or
+        the engine is near idle)."""
+        v, dtr, kw, ovr = self.v, self.dtr, self.kw, self.ovr
+        if forced:
+            gd = forced
+            while gd > 1 and v * kw * ovr[gd] < dtr.idle_rpm + 150:
+                gd -= 1
+            return gd
+        gd = gear
+        rc = v * kw * ovr[gear]
+        if rc > dtr.up_rpm and gear < self.gmax:
+            gd = gear + 1
+        elif gear > 1 and (v * kw * ovr[gear - 1] < dtr.down_rpm or rc < dtr.idle_rpm + 150):
+            gd = gear - 1
+        if gd > self.gmax:
+            gd = self.gmax
+        return gd
+
+    def wheel_force(self, stopped, shifting, slipping, engaged, rc, a_des, Fres):
+        """(γ, m·(1+γ), drive force, brake force, engine rpm target): the force the driver asks for,
+        limited by the full-load torque (less the accessories) and, negative, by the engine's
+        motoring torque (the brake takes the rest); no drive force while stopped or shifting."""
+        dtr = self.dtr
+        gear = self.gear
+        g_eff = self.gam[gear] if (engaged or slipping) else self.gamma_w
+        meq = self.m * (1.0 + g_eff)
         Freq = meq * a_des + Fres
         Fb = 0.0
         if stopped:
@@ -414,18 +520,18 @@ def drive(vehicle: Vehicle, route: Route, phases: list, *, ci_route: np.ndarray,
             Fw = 0.0
             if Freq < 0.0:
                 Fb = Freq
-            target_rpm = (v * kw * ovr[next_gear]) if next_gear else dtr.idle_rpm
+            target_rpm = (self.v * self.kw * self.ovr[self.next_gear]) if self.next_gear else dtr.idle_rpm
             target_rpm = max(target_rpm, dtr.idle_rpm)
         else:
             rpm_x = rc if engaged else dtr.launch_rpm
             omega = rpm_x * 2 * math.pi / 60.0
-            t_acc = (acc_k * rpm_x + acc_c) * 1000.0 / omega
-            nr = ovr[gear]
-            et = eff[gear]
-            Fmax = (dtr.t_max(rpm_x) - t_acc) * nr * et / r_roll
+            t_acc = (self.acc_k * rpm_x + self.acc_c) * 1000.0 / omega
+            nr = self.ovr[gear]
+            et = self.eff[gear]
+            Fmax = (dtr.t_max(rpm_x) - t_acc) * nr * et / self.r_roll
             if engaged and rc > dtr.max_rpm:
                 Fmax = min(Fmax, Fres)
-            Fmin = (dtr.t_min(rpm_x) - t_acc) * nr / (et * r_roll) if engaged else 0.0
+            Fmin = (dtr.t_min(rpm_x) - t_acc) * nr / (et * self.r_roll) if engaged else 0.0
             Fw = Freq
             if Fw > Fmax:
                 Fw = Fmax
@@ -433,12 +539,17 @@ def drive(vehicle: Vehicle, route: Route, phases: list, *, ci_route: np.ndarray,
                 Fb = Fw - Fmin
                 Fw = Fmin
             target_rpm = rpm_x
+        return g_eff, meq, Fw, Fb, target_rpm
+
+    def integrate(self, stopped, Fw, Fb, Fres, meq) -> tuple[float, float, float]:
+        """(acceleration, speed at the end of the step, brake force) from the force balance."""
+        v, dt = self.v, self.dt
         if stopped:
             # the driver holds the brake: come to rest within the step and stay
             a = -v / dt
             v_new = 0.0
             Fb = meq * a + Fres - Fw
-        elif not moving and (Fw + Fb) <= Fres:
+        elif not v > 1e-3 and (Fw + Fb) <= Fres:
             # standing still: the brake (or the static tyre) holds the vehicle
             a = 0.0
             Fb = Fres - Fw
@@ -450,38 +561,21 @@ def drive(vehicle: Vehicle, route: Route, phases: list, *, ci_route: np.ndarray,
                 v_new = 0.0
                 a = (v_new - v) / dt
                 Fb = a * meq + Fres - Fw
-        # engine speed: follows the coupled speed, relaxes (0.25 s) while decoupled
+        return a, v_new, Fb
+
+    def engine_speed(self, engaged: bool, target_rpm: float) -> None:
+        """Engine speed: follows the coupled speed, relaxes (0.25 s) towards the target while decoupled."""
         if engaged:
-            rpm_e = target_rpm
+            self.rpm_e = target_rpm
         else:
-            rpm_e += (target_rpm - rpm_e) * min(1.0, dt / 0.25)
-        cols["v"].append(v)
-        cols["a"].append(a)
-        cols["s"].append(s)
-        cols["gear"].append(gear if not shifting else next_gear)
-        cols["engaged"].append(engaged)
-        cols["shifting"].append(shifting)
-        cols["slipping"].append(slipping)
-        cols["brake"].append(Fb < -50.0 or stopped)
-        cols["f_drive"].append(Fw)
-        cols["f_brake"].append(Fb)
-        cols["f_mr"].append(Fmr)
-        cols["f_grade"].append(Fgr)
-        cols["f_drag"].append(Fdr + Fdb)
-        cols["v_air"].append(vair)
-        cols["gamma"].append(g_eff)
-        cols["rpm"].append(rpm_e)
-        cols["phase"].append(ip)
-        cols["stopped"].append(stopped)
-        s_prev = s
-        s += 0.5 * (v + v_new) * dt
-        v = v_new
-        t += dt
-        i += 1
-    out = {k: np.asarray(vv) for k, vv in cols.items()}
-    out["t"] = np.arange(len(out["v"])) * dt
-    out["drivetrain"] = dtr
-    return out
+            self.rpm_e += (target_rpm - self.rpm_e) * min(1.0, self.dt / 0.25)
+
+    def result(self) -> dict:
+        cols = list(zip(*self.rows)) if self.rows else [()] * len(_COLUMNS)
+        out = {k: np.asarray(c) for k, c in zip(_COLUMNS, cols)}
+        out["t"] = np.arange(len(out["v"])) * self.dt
+        out["drivetrain"] = self.dtr
+        return out
 
 
 # ---------------------------------------------------------------------------- truth powers
