@@ -1,0 +1,563 @@
+"""Kinematics from a smoother (issue 16): speed, acceleration, dh/dt and grade with their variances.
+
+The thesis' filters (central differences of the lag-shifted speed, a 5-s running mean of the height
+then a central difference) pass the receiver's noise straight into the inertia and grade terms.
+Here each channel is a linear-Gaussian state-space model over the 1 Hz grid of each segment, and
+the whole mission is solved at once as the posterior of a Gauss-Markov chain (the fixed-interval
+smoother, identical to a Kalman filter + Rauch-Tung-Striebel pass), written as one banded linear
+system: the posterior precision is block tridiagonal, so ``scipy.linalg.cholesky_banded`` (LAPACK
+``dpbtrf``) solves it in O(n) compiled code, with no Python loop per second. The marginal
+covariances come from the same Cholesky factor by the block Takahashi recursion
+Σ_k = S_k⁻¹ + G_kᵀ Σ_{k+1} G_k, evaluated as a parallel (log-depth) scan of affine maps in numpy;
+posterior draws (for mission totals whose errors are correlated in time) from one banded
+triangular solve (LAPACK ``dtbtrs``). Why not filterpy or simdkalman: both run a Python loop per
+time step (simdkalman vectorises across many series, not along one), and neither gives the
+marginal likelihood and posterior draws we need in one pass.
+
+Channels (t in s on the UTC-second grid; Δ = 1 s):
+
+* **speed** — state [v, a] (m/s, m/s²), acceleration a Singer (Ornstein-Uhlenbeck) process of
+  standard deviation ``sigma_a`` and correlation time ``tau_a``: da = −a/τ dt + √(2σ²/τ) dW,
+  dv = a dt (Singer 1970; the white-jerk "constant acceleration" model is its τ → ∞ limit),
+  discretised exactly (Van Loan). While the receiver reports standing still (speed 0 around the
+  step) the process noise is scaled by ``STILL_Q``. Measurements: speed over ground at UTC t is the
+  true speed at t − L (GPS lag L, thesis Sec. 4.3.9), so it observes node j = round(t − L) through
+  H = [1, δ], δ = t − L − j (first order in the node's acceleration); where SOG is missing, the
+  speed from the central difference of positions (not lagged) with ``POS_SPEED_FACTOR`` × the noise.
+  Noise σ_v per epoch = ``sigma_v`` × the epoch's HDOP / the mission's median HDOP (≥ 1) when the
+  receiver's DOP moves, or the receiver's own speed accuracy where the fixes carry one
+  (``speed_accuracy_mps``, e.g. CANedge SpeedAccuracy, u-blox sAcc).
+* **height** — state [H, θ]: H the *measured* height (true height + the receiver's slow height
+  error, a random walk of ``q_drift`` m²/s) and θ the road grade (dh/ds), a random walk in
+  distance (``q_grade`` per m travelled): H_{k+1} = H_k + Δs_k·θ_k + w, θ_{k+1} = θ_k + w_θ, with
+  Δs_k = ½(v_k + v_{k+1})·Δ from the speed channel. Measurement: the height with white noise
+  ``sigma_h`` (× HDOP ratio, or the fixes' ``alt_accuracy_m`` / GST σ). The vehicle's own rate of
+  climb is dh/dt = θ·v: the receiver's drift never becomes grade power, and a parked vehicle
+  (Δs = 0) gets none (issue 12).
+
+The hyper-parameters (σ_a, τ_a, σ_v; σ_h, q_drift, q_grade) are estimated per mission by maximum
+marginal likelihood (the log-likelihood of the measurements under the model, from the same banded
+Cholesky factor), bounded, starting from a receiver profile (``PROFILES``, chosen by GGA fix
+quality or ``receiver`` in mission.toml).
+
+Public API: :func:`smooth_kinematics` (frames-level: arrays in, a :class:`Kinematics` out),
+:func:`chain_posterior` (the generic banded smoother), :func:`singer_model`, :data:`PROFILES`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.linalg import cho_solve_banded, cholesky_banded, expm
+from scipy.linalg.lapack import dtbtrs
+from scipy.optimize import minimize
+
+STILL_Q = 1e-4  # process-noise scale of the speed channel on steps where the receiver says "still"
+STILL_MPS = 0.05  # a reported speed at or below this is "still" (receivers' static navigation: 0)
+POS_SPEED_FACTOR = 6.0  # speed from positions: noise = this × the SOG noise (position errors)
+PRIOR_SD = (15.0, 3.0)  # speed channel prior at a segment's first node: v (m/s), a (m/s²)
+PRIOR_SD_H = (100.0, 0.3)  # height channel prior: H (m, about the first fix), θ (grade)
+GRADE_MIN_STEP_M = 0.02  # Δs floor for the grade random walk (keeps Q invertible at rest)
+FIT_MAX_NODES = 20000  # hyper-parameters are fitted on at most this many seconds (whole segments)
+
+
+@dataclass(frozen=True)
+class ReceiverPrior:
+    """Starting values (and the fallback when a mission is too short to fit) of the noise
+    parameters, per receiver class. Sources in ``sources``."""
+
+    name: str
+    sigma_v: float  # SOG white noise, m/s
+    sigma_h: float  # height white noise, m
+    q_drift: float  # height error random walk, m²/s (≈ 2σ²/τ of a first-order drift)
+    sources: tuple[str, ...] = ()
+
+
+PROFILES: dict[str, ReceiverPrior] = {
+    "autonomous": ReceiverPrior("autonomous", 0.10, 0.8, 0.05, (
+        "Typical single-frequency receiver: velocity 0.1 m/s RMS, vertical ~2x horizontal error",)),
+    "dgps": ReceiverPrior("dgps", 0.05, 0.3, 0.02, (
+        "Garmin GPS 18 Technical Specifications: velocity 0.1 knot RMS; WAAS position < 3 m (95 %)",
+        "Trimble AgGPS 132 Operation Manual (2003): sub-metre differential")),
+    "rtk": ReceiverPrior("rtk", 0.02, 0.03, 1e-5, (
+        "RTK fixed: 1-2 cm horizontal, 2-3 cm vertical",)),
+}
+FIX_QUALITY_PROFILE = {1: "autonomous", 2: "dgps", 3: "dgps", 4: "rtk", 5: "dgps", 9: "dgps"}
+
+# bounds of the fitted hyper-parameters (physically plausible ranges)
+BOUNDS = {
+    "sigma_a": (0.02, 3.0), "tau_a": (0.3, 60.0), "sigma_v": (0.005, 1.0),
+    "sigma_h": (0.005, 5.0), "q_drift": (1e-7, 1.0), "q_grade": (1e-9, 1e-3),
+}
+DEFAULT_MOTION = {"sigma_a": 0.4, "tau_a": 4.0, "q_grade": 2e-6}
+import os as _os  # noqa: E402  (experiment switches, removed before landing)
+SPEED_FIT = tuple(_os.environ.get("KIN_SPEED_FIT", "sigma_a,tau_a,sigma_v").split(","))
+HEIGHT_FIT = tuple(_os.environ.get("KIN_HEIGHT_FIT", "sigma_h,q_drift,q_grade").split(","))
+
+
+# ----------------------------------------------------------------------------- the banded chain
+
+@dataclass
+class ChainPosterior:
+    """Posterior of a Gauss-Markov chain: means (N, d), marginal covariances (N, d, d), the
+    Cholesky factor (LAPACK upper band storage) for draws, and the log marginal likelihood."""
+
+    mean: np.ndarray
+    cov: np.ndarray | None
+    chol: np.ndarray
+    loglik: float
+    d: int
+
+    def draws(self, n_draws: int, rng: np.random.Generator) -> np.ndarray:
+        """``n_draws`` joint posterior draws, shape (n_draws, N, d): mean + U⁻¹z, z ~ N(0, I)."""
+        N, d = self.mean.shape
+        z = rng.standard_normal((N * d, n_draws))
+        x, info = dtbtrs(self.chol, z, uplo="U")
+        if info != 0:
+            raise np.linalg.LinAlgError(f"dtbtrs failed ({info})")
+        return self.mean[None] + x.T.reshape(n_draws, N, d)
+
+
+def _inv_sym(A: np.ndarray) -> np.ndarray:
+    """Batched inverse of symmetric positive-definite d×d matrices (d = 2 in closed form)."""
+    if A.shape[-1] == 2:
+        a, b, c = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
+        det = a * c - b * b
+        out = np.empty_like(A)
+        out[..., 0, 0] = c / det
+        out[..., 1, 1] = a / det
+        out[..., 0, 1] = out[..., 1, 0] = -b / det
+        return out
+    return np.linalg.inv(A)
+
+
+def _logdet_sym(A: np.ndarray) -> np.ndarray:
+    if A.shape[-1] == 2:
+        return np.log(A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] ** 2)
+    return np.linalg.slogdet(A)[1]
+
+
+def chain_posterior(F: np.ndarray, Q: np.ndarray, link: np.ndarray, m0: np.ndarray, P0: np.ndarray,
+                    node: np.ndarray, H: np.ndarray, y: np.ndarray, r: np.ndarray,
+                    want_cov: bool = True) -> ChainPosterior:
+    """Fixed-interval smoother of a linear-Gaussian chain, as one banded solve.
+
+    Nodes k = 0..N−1 with state x_k ∈ R^d. ``link[k]`` (bool, N−1): x_{k+1} = F[k]·x_k + w,
+    w ~ N(0, Q[k]); where not linked, node k+1 starts a new chain with prior N(m0[k+1], P0[k+1])
+    (node 0 always does). Measurements i: y_i = H_i·x_{node_i} + e_i, e_i ~ N(0, r_i).
+    Shapes: F, Q (N−1, d, d); m0 (N, d); P0 (N, d, d) (only start nodes are read); node (M,) int;
+    H (M, d); y, r (M,). Returns the posterior means, marginal covariances (if ``want_cov``), the
+    Cholesky factor and the log marginal likelihood log p(y)."""
+    N, d = m0.shape
+    link = np.asarray(link, bool)
+    start = np.ones(N, bool)
+    start[1:] = ~link
+    Qi = _inv_sym(Q) if N > 1 else np.zeros((0, d, d))
+    lw = link.astype(float)[:, None, None]
+    # information: diagonal blocks D, sub-diagonal blocks B (block (k+1, k)), vector eta
+    D = np.zeros((N, d, d))
+    eta = np.zeros((N, d))
+    P0i = _inv_sym(P0[start])
+    D[start] += P0i
+    eta[start] += np.einsum("kij,kj->ki", P0i, m0[start])
+    if N > 1:
+        QiF = np.einsum("kij,kjl->kil", Qi, F)
+        D[1:] += Qi * lw
+        D[:-1] += np.einsum("kji,kjl->kil", F, QiF) * lw
+        B = -QiF * lw
+    HH = H[:, :, None] * H[:, None, :] / r[:, None, None]
+    np.add.at(D, node, HH)
+    np.add.at(eta, node, H * (y / r)[:, None])
+    # LAPACK upper band storage: ab[u + i - j, j] = A[i, j] (i <= j), u = 2d - 1
+    u = 2 * d - 1
+    ab = np.zeros((u + 1, N * d))
+    ii, jj = np.triu_indices(d)
+    for i, j in zip(ii, jj):  # diagonal blocks (d(d+1)/2 entries per node)
+        ab[u + i - j, np.arange(N) * d + j] = D[:, i, j]
+    if N > 1:
+        for i in range(d):  # A[k d + i, (k+1) d + j] = B[k][j, i]
+            for j in range(d):
+                ab[u + i - (d + j), np.arange(N - 1) * d + d + j] = B[:, j, i]
+    U = cholesky_banded(ab, lower=False)
+    x = cho_solve_banded((U, False), eta.ravel()).reshape(N, d)
+    # log p(y) = -J(x̂)/2 - m/2 log 2π - Σ log r/2 - log|P0|/2 - Σ log|Q|/2 - log|Λ|/2
+    res = y - np.einsum("ij,ij->i", H, x[node])
+    J = float(np.sum(res * res / r))
+    dx0 = x[start] - m0[start]
+    J += float(np.einsum("ki,kij,kj->", dx0, P0i, dx0))
+    ldq = 0.0
+    if N > 1 and link.any():
+        w = x[1:] - np.einsum("kij,kj->ki", F, x[:-1])
+        J += float(np.einsum("ki,kij,kj->", w[link], Qi[link], w[link]))
+        ldq = float(_logdet_sym(Q[link]).sum())
+    logdet_lam = 2.0 * float(np.log(U[u]).sum())
+    ll = -0.5 * (J + len(y) * math.log(2 * math.pi) + float(np.log(r).sum())
+                 + float(_logdet_sym(P0[start]).sum()) + ldq + logdet_lam)
+    cov = _marginal_cov(U, N, d, link) if want_cov else None
+    return ChainPosterior(x, cov, U, ll, d)
+
+
+def _marginal_cov(U: np.ndarray, N: int, d: int, link: np.ndarray) -> np.ndarray:
+    """Diagonal blocks of Λ⁻¹ from its banded Cholesky factor Λ = UᵀU (block Takahashi).
+
+    With U_kk, U_k,k+1 the blocks of U: S_k⁻¹ = U_kk⁻¹U_kk⁻ᵀ and G_k = U_k,k+1ᵀ·U_kk⁻ᵀ (the block
+    L of Λ = L S Lᵀ); Σ_k = S_k⁻¹ + G_kᵀ Σ_{k+1} G_k, Σ_{N−1} = S_{N−1}⁻¹. The backward recursion
+    is the composition of the affine maps f_k(X) = A_k + G_kᵀ X G_k, which is associative
+    ((A, G)∘(A', G') = (A + GᵀA'G, G'G)), so a Hillis-Steele suffix scan gives every Σ_k in
+    ⌈log₂ N⌉ vectorised passes."""
+    u = 2 * d - 1
+    k = np.arange(N)
+    Ukk = np.zeros((N, d, d))
+    for i in range(d):
+        for j in range(i, d):
+            Ukk[:, i, j] = U[u + i - j, k * d + j]
+    Ukk_inv = np.linalg.inv(Ukk)
+    A = np.einsum("kij,klj->kil", Ukk_inv, Ukk_inv)  # U⁻¹U⁻ᵀ
+    G = np.zeros((N, d, d))
+    if N > 1:
+        Ukn = np.zeros((N - 1, d, d))
+        for i in range(d):
+            for j in range(d):
+                Ukn[:, i, j] = U[u + i - (d + j), k[:-1] * d + d + j]
+        G[:-1] = np.einsum("kji,klj->kil", Ukn, Ukk_inv[:-1])  # Uknᵀ · Ukk⁻ᵀ
+        G[:-1] *= np.asarray(link, float)[:, None, None]
+    off = 1
+    while off < N:
+        An, Gn = A[off:], G[off:]
+        Gk = G[:-off]
+        A_new = A[:-off] + np.einsum("kji,kjl,klm->kim", Gk, An, Gk)
+        G_new = np.einsum("kij,kjl->kil", Gn, Gk)
+        A = np.concatenate([A_new, A[-off:]])
+        G = np.concatenate([G_new, G[-off:]])
+        off *= 2
+    return 0.5 * (A + np.swapaxes(A, 1, 2))
+
+
+# ----------------------------------------------------------------------------- models
+
+def singer_model(sigma_a: float, tau_a: float, dt: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretisation (Van Loan 1978) of dv = a dt, da = −a/τ dt + √(2σ²/τ) dW over dt:
+    (F, Q), 2×2 each."""
+    A = np.array([[0.0, 1.0], [0.0, -1.0 / tau_a]])
+    L = np.array([[0.0], [math.sqrt(2.0 * sigma_a ** 2 / tau_a)]])
+    M = np.zeros((4, 4))
+    M[:2, :2] = -A
+    M[:2, 2:] = L @ L.T
+    M[2:, 2:] = A.T
+    E = expm(M * dt)
+    F = E[2:, 2:].T
+    Q = F @ E[:2, 2:]
+    return F, 0.5 * (Q + Q.T)
+
+
+def grade_model(ds: np.ndarray, dt: np.ndarray, q_drift: float, q_grade: float) -> tuple[np.ndarray, np.ndarray]:
+    """(F, Q) per step of the height channel [H, θ]: H' = H + Δs·θ + w_H, θ' = θ + w_θ, with θ a
+    random walk in distance (q_grade per m) and H's drift a random walk in time (q_drift m²/s):
+    Q = [[q_d·Δt + q_g·Δs³/3, q_g·Δs²/2], [q_g·Δs²/2, q_g·Δs]]."""
+    n = len(ds)
+    s = np.maximum(ds, GRADE_MIN_STEP_M)
+    F = np.zeros((n, 2, 2))
+    F[:, 0, 0] = 1.0
+    F[:, 0, 1] = ds
+    F[:, 1, 1] = 1.0
+    Q = np.empty((n, 2, 2))
+    Q[:, 0, 0] = q_drift * dt + q_grade * s ** 3 / 3.0
+    Q[:, 0, 1] = Q[:, 1, 0] = q_grade * s ** 2 / 2.0
+    Q[:, 1, 1] = q_grade * s
+    return F, Q
+
+
+# ----------------------------------------------------------------------------- mission level
+
+@dataclass
+class Kinematics:
+    """Smoothed kinematics on the frames' rows (NaN where not estimated) with their variances."""
+
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    dhdt_mps: np.ndarray
+    grade: np.ndarray
+    speed_sd_mps: np.ndarray
+    accel_sd_mps2: np.ndarray
+    speed_accel_corr: np.ndarray
+    dhdt_sd_mps: np.ndarray
+    grade_sd: np.ndarray
+    params: dict = field(default_factory=dict)
+
+
+@dataclass
+class _Inputs:
+    t_s: np.ndarray
+    seg: np.ndarray
+    has_fix: np.ndarray
+    sog: np.ndarray
+    v_pos: np.ndarray
+    height: np.ndarray
+    scale: np.ndarray  # per-epoch noise scale (HDOP ratio)
+    speed_acc: np.ndarray | None
+    alt_acc: np.ndarray | None
+    lag_s: float
+    exclude: np.ndarray  # measurements not to use (speed spikes)
+
+
+def _speed_measurements(inp: _Inputs, sigma_v: float):
+    """(node, H, y, r) of the speed channel on the frame-row grid (node = row index)."""
+    n = len(inp.t_s)
+    rows = np.arange(n)
+    use_sog = np.isfinite(inp.sog) & inp.has_fix & ~inp.exclude
+    # SOG at row i observes the speed at t_i - L: node j = round(i - L) in the same segment
+    tgt = inp.t_s - inp.lag_s
+    j = rows + np.rint(-inp.lag_s).astype(int)
+    j = np.clip(j, 0, n - 1)
+    ok = use_sog & (inp.seg[j] == inp.seg) & (inp.seg >= 0) & (np.abs(inp.t_s[j] - tgt) <= 0.5 + 1e-9)
+    delta = tgt - inp.t_s[j]
+    sd = sigma_v * inp.scale
+    if inp.speed_acc is not None:
+        sd = np.where(np.isfinite(inp.speed_acc), np.maximum(inp.speed_acc, 1e-3), sd)
+    still = inp.sog <= STILL_MPS
+    sd = np.where(still, np.minimum(sd, 0.5 * sigma_v + 0.01), sd)
+    nodes = [j[ok]]
+    Hs = [np.stack([np.ones(ok.sum()), delta[ok]], 1)]
+    ys = [inp.sog[ok]]
+    rs = [sd[ok] ** 2]
+    pos = ~np.isfinite(inp.sog) & np.isfinite(inp.v_pos) & inp.has_fix & (inp.seg >= 0)
+    if pos.any():
+        nodes.append(rows[pos])
+        Hs.append(np.stack([np.ones(pos.sum()), np.zeros(pos.sum())], 1))
+        ys.append(inp.v_pos[pos])
+        rs.append((POS_SPEED_FACTOR * sigma_v * inp.scale[pos]) ** 2)
+    return (np.concatenate(nodes), np.concatenate(Hs), np.concatenate(ys), np.concatenate(rs))
+
+
+def _links(inp: _Inputs) -> np.ndarray:
+    seg = inp.seg
+    return (seg[1:] == seg[:-1]) & (seg[1:] >= 0) & (np.diff(inp.t_s) > 0)
+
+
+def _speed_posterior(inp: _Inputs, p: dict, want_cov=True) -> ChainPosterior:
+    n = len(inp.t_s)
+    F1, Q1 = singer_model(p["sigma_a"], p["tau_a"])
+    link = _links(inp)
+    F = np.broadcast_to(F1, (max(n - 1, 0), 2, 2)).copy()
+    Q = np.broadcast_to(Q1, (max(n - 1, 0), 2, 2)).copy()
+    # steps where the receiver says "still" on both sides: the vehicle is standing
+    still = np.isfinite(inp.sog) & (inp.sog <= STILL_MPS)
+    sh = int(round(inp.lag_s))
+    st = np.zeros(n, bool)
+    idx = np.arange(n) + sh
+    okk = (idx >= 0) & (idx < n)
+    st[okk] = still[idx[okk]]
+    st_step = st[:-1] & st[1:] if n > 1 else np.zeros(0, bool)
+    Q[st_step] *= STILL_Q
+    node, H, y, r = _speed_measurements(inp, p["sigma_v"])
+    m0 = np.zeros((n, 2))
+    first = np.where(np.isfinite(inp.sog), inp.sog, np.nan)
+    m0[:, 0] = np.nan_to_num(first, nan=0.0)
+    P0 = np.zeros((n, 2, 2))
+    P0[:, 0, 0] = PRIOR_SD[0] ** 2
+    P0[:, 1, 1] = PRIOR_SD[1] ** 2
+    return chain_posterior(F, Q, link, m0, P0, node, H, y, r, want_cov)
+
+
+def _height_posterior(inp: _Inputs, p: dict, v: np.ndarray, want_cov=True) -> ChainPosterior:
+    n = len(inp.t_s)
+    link = _links(inp)
+    vv = np.clip(np.nan_to_num(v, nan=0.0), 0.0, None)
+    dt = np.diff(inp.t_s) if n > 1 else np.zeros(0)
+    ds = 0.5 * (vv[1:] + vv[:-1]) * dt
+    F, Q = grade_model(ds, dt, p["q_drift"], p["q_grade"])
+    ok = np.isfinite(inp.height) & inp.has_fix & (inp.seg >= 0)
+    sd = p["sigma_h"] * np.sqrt(inp.scale)
+    if inp.alt_acc is not None:
+        sd = np.where(np.isfinite(inp.alt_acc), np.maximum(inp.alt_acc, 1e-3), sd)
+    node = np.flatnonzero(ok)
+    H = np.tile([1.0, 0.0], (len(node), 1))
+    m0 = np.zeros((n, 2))
+    h0 = inp.height.copy()
+    # prior mean: the segment's first height (forward-filled)
+    m0[:, 0] = np.nan_to_num(h0, nan=float(np.nanmedian(inp.height)) if ok.any() else 0.0)
+    P0 = np.zeros((n, 2, 2))
+    P0[:, 0, 0] = PRIOR_SD_H[0] ** 2
+    P0[:, 1, 1] = PRIOR_SD_H[1] ** 2
+    return chain_posterior(F, Q, link, m0, P0, node, H, inp.height[ok], sd[ok] ** 2, want_cov)
+
+
+def _fit(names, x0, fun, bounds):
+    """Maximise ``fun`` (log-likelihood of the log-parameters) within bounds (Nelder-Mead on
+    the log scale, clipped)."""
+    lo = np.log([bounds[k][0] for k in names])
+    hi = np.log([bounds[k][1] for k in names])
+
+    def neg(z):
+        z = np.clip(z, lo, hi)
+        try:
+            v = fun(dict(zip(names, np.exp(z))))
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+            return 1e300
+        return -v if np.isfinite(v) else 1e300
+
+    z0 = np.clip(np.log(x0), lo, hi)
+    res = minimize(neg, z0, method="Nelder-Mead",
+                   options={"xatol": 0.02, "fatol": 0.05, "maxfev": 300, "initial_simplex": None})
+    z = np.clip(res.x, lo, hi)
+    return dict(zip(names, np.exp(z).tolist())), float(-res.fun), int(res.nfev)
+
+
+def _fit_subset(inp: _Inputs) -> _Inputs:
+    """Whole segments, largest first, up to FIT_MAX_NODES rows (the hyper-parameters are per
+    mission; a day of 1 Hz data does not need every second to pin six numbers)."""
+    n = len(inp.t_s)
+    if n <= FIT_MAX_NODES:
+        return inp
+    segs, counts = np.unique(inp.seg[inp.seg >= 0], return_counts=True)
+    keep, tot = [], 0
+    for s_, c in sorted(zip(segs, counts), key=lambda x: -x[1]):
+        if tot and tot + c > FIT_MAX_NODES:
+            continue
+        keep.append(s_)
+        tot += c
+    m = np.isin(inp.seg, keep)
+    if tot > FIT_MAX_NODES:  # one huge segment: its first FIT_MAX_NODES rows
+        m &= np.cumsum(m) <= FIT_MAX_NODES
+    return _Inputs(inp.t_s[m], inp.seg[m], inp.has_fix[m], inp.sog[m], inp.v_pos[m], inp.height[m],
+                   inp.scale[m], None if inp.speed_acc is None else inp.speed_acc[m],
+                   None if inp.alt_acc is None else inp.alt_acc[m], inp.lag_s, inp.exclude[m])
+
+
+def make_inputs(t_s, seg, has_fix, sog, v_pos, height, hdop, lag_s, exclude=None,
+                speed_accuracy_mps=None, alt_accuracy_m=None) -> _Inputs:
+    """The smoother's inputs on the frames' row grid (one row per UTC second of each segment).
+    HDOP gives a per-epoch noise scale HDOP/median(HDOP) (≥ 1) when it moves (a receiver whose
+    DOP never changes gives 1 everywhere)."""
+    t_s = np.asarray(t_s, float)
+    n = len(t_s)
+    hd = np.asarray(hdop, float) if hdop is not None else np.full(n, np.nan)
+    med = float(np.nanmedian(hd)) if np.isfinite(hd).any() else math.nan
+    scale = np.ones(n)
+    if np.isfinite(med) and med > 0:
+        scale = np.where(np.isfinite(hd), np.maximum(hd / med, 1.0), 1.0)
+    ex = np.zeros(n, bool) if exclude is None else np.asarray(exclude, bool)
+    return _Inputs(t_s, np.asarray(seg, int), np.asarray(has_fix, bool), np.asarray(sog, float),
+                   np.asarray(v_pos, float), np.asarray(height, float), scale,
+                   None if speed_accuracy_mps is None else np.asarray(speed_accuracy_mps, float),
+                   None if alt_accuracy_m is None else np.asarray(alt_accuracy_m, float), float(lag_s), ex)
+
+
+def fit_params(inp: _Inputs, prior: ReceiverPrior, fit: bool = True) -> dict:
+    """Maximum-likelihood hyper-parameters of both channels (receiver prior as the start)."""
+    p = {"sigma_v": prior.sigma_v, "sigma_h": prior.sigma_h, "q_drift": prior.q_drift, **DEFAULT_MOTION}
+    info = {"profile": prior.name, "fitted": False}
+    sub = _fit_subset(inp)
+    n_sog = int((np.isfinite(sub.sog) & sub.has_fix).sum())
+    if fit and n_sog >= 60:
+        names = list(SPEED_FIT)
+        best, ll, nf = _fit(names, [p[k] for k in names],
+                            lambda q: _speed_posterior(sub, {**p, **q}, want_cov=False).loglik, BOUNDS)
+        p.update(best)
+        info.update({"fitted": True, "speed_loglik": ll, "speed_evals": nf})
+    v_sub = _speed_posterior(sub, p, want_cov=False).mean[:, 0]
+    n_h = int((np.isfinite(sub.height) & sub.has_fix).sum())
+    if fit and n_h >= 60:
+        names = list(HEIGHT_FIT)
+        best, ll, nf = _fit(names, [p[k] for k in names],
+                            lambda q: _height_posterior(sub, {**p, **q}, v_sub, want_cov=False).loglik, BOUNDS)
+        p.update(best)
+        info.update({"height_loglik": ll, "height_evals": nf})
+    return {**p, **info}
+
+
+def profile_for(fix_quality: np.ndarray | None, name: str | None = None) -> ReceiverPrior:
+    """The receiver prior: by name (mission.toml ``receiver``), else by the most common GGA fix
+    quality (1 autonomous, 2/3/5 differential or float, 4 RTK fixed), else autonomous."""
+    if name:
+        if name not in PROFILES:
+            raise ValueError(f"unknown receiver profile {name!r}; known: {sorted(PROFILES)}")
+        return PROFILES[name]
+    if fix_quality is not None:
+        q = np.asarray(fix_quality, float)
+        q = q[np.isfinite(q) & (q > 0)]
+        if q.size:
+            vals, cnt = np.unique(q.astype(int), return_counts=True)
+            return PROFILES[FIX_QUALITY_PROFILE.get(int(vals[np.argmax(cnt)]), "autonomous")]
+    return PROFILES["autonomous"]
+
+
+def smooth_kinematics(inp: _Inputs, prior: ReceiverPrior, params: dict | None = None,
+                      fit: bool = True) -> Kinematics:
+    """Speed, acceleration, dh/dt and grade from the smoother on every row of ``inp`` (the frames'
+    grid), NaN where a row has no fix or lies outside its segment's measurements. ``params``
+    (from a previous run's ``Kinematics.params``) skips the fit and reproduces the same result."""
+    n = len(inp.t_s)
+    p = dict(params) if params is not None else fit_params(inp, prior, fit)
+    nan = np.full(n, np.nan)
+    if n == 0 or not (inp.seg >= 0).any():
+        return Kinematics(nan, nan, nan, nan, nan, nan, nan, nan, nan, p)
+    sp = _speed_posterior(inp, p)
+    v, a = sp.mean[:, 0], sp.mean[:, 1]
+    sv = np.sqrt(sp.cov[:, 0, 0])
+    sa = np.sqrt(sp.cov[:, 1, 1])
+    corr = sp.cov[:, 0, 1] / (sv * sa)
+    hp = _height_posterior(inp, p, v) if np.isfinite(inp.height).any() else None
+    # rows with a speed: a fix, in a segment, and inside the span the measurements cover
+    node, *_ = _speed_measurements(inp, p["sigma_v"])
+    cover = np.zeros(n, bool)
+    if len(node):
+        segn = inp.seg[node]
+        for s_ in np.unique(segn):
+            rows = np.flatnonzero(inp.seg == s_)
+            nn = node[segn == s_]
+            cover[rows[(rows >= nn.min()) & (rows <= nn.max())]] = True
+    ok = cover & inp.has_fix
+    vc = np.clip(v, 0.0, None)
+    if hp is not None:
+        th = hp.mean[:, 1]
+        sth = np.sqrt(hp.cov[:, 1, 1])
+        dhdt = th * vc
+        sdh = np.sqrt((vc * sth) ** 2 + (th * sv) ** 2)
+    else:
+        th = np.zeros(n)
+        sth = np.zeros(n)
+        dhdt = np.zeros(n)
+        sdh = np.zeros(n)
+
+    def m(x):
+        return np.where(ok, x, np.nan)
+
+    return Kinematics(m(vc), m(a), m(dhdt), m(th), m(sv), m(sa), m(corr), m(sdh), m(sth), p)
+
+
+def kinematic_draws(inp: _Inputs, params: dict, n_draws: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """Joint posterior draws (n_draws, rows) of speed (clipped at 0), acceleration and dh/dt = θ·v
+    over the whole mission (errors correlated in time as the posterior says), for mission totals.
+    NaN where :func:`smooth_kinematics` gives NaN."""
+    rng = np.random.default_rng(seed)
+    n = len(inp.t_s)
+    k = smooth_kinematics(inp, PROFILES["autonomous"], params)
+    ok = np.isfinite(k.speed_mps)
+    sp = _speed_posterior(inp, params, want_cov=False)
+    xs = sp.draws(n_draws, rng)
+    v = np.clip(xs[:, :, 0], 0.0, None)
+    a = xs[:, :, 1]
+    if np.isfinite(inp.height).any():
+        hp = _height_posterior(inp, params, sp.mean[:, 0], want_cov=False)
+        th = hp.draws(n_draws, rng)[:, :, 1]
+    else:
+        th = np.zeros((n_draws, n))
+    nan = ~ok[None, :]
+    return {"speed_mps": np.where(nan, np.nan, v), "accel_mps2": np.where(nan, np.nan, a),
+            "dhdt_mps": np.where(nan, np.nan, th * v), "grade": np.where(nan, np.nan, th)}
+
+
+def params_to_info(p: dict) -> dict:
+    return {f"kin_{k}": v for k, v in p.items()}
+
+
+def params_from_info(info: dict) -> dict | None:
+    p = {k[4:]: v for k, v in info.items() if k.startswith("kin_")}
+    return p or None
+
+
+__all__ = ["ChainPosterior", "Kinematics", "PROFILES", "ReceiverPrior", "chain_posterior", "fit_params",
+           "grade_model", "make_inputs", "profile_for", "singer_model", "smooth_kinematics",
+           "params_to_info", "params_from_info", "asdict"]
