@@ -174,7 +174,7 @@ def mission_aggregates(context: dg.AssetExecutionContext, landing: LandingResour
     frames = _read(lk, "frames_1hz", v, m)
     power = _read(lk, "power_1hz", v, m)
     info = pipeline.info_from_table(_read(lk, "mission_info", v, m))
-    aggs = pipeline.stage_aggregates(frames, power, cfg, Alignment.from_dict(info) if info else None)
+    aggs = pipeline.stage_aggregates(frames, power, cfg, Alignment.from_dict(info) if info else None, info)
     for t in AGG_TABLES:
         path = lk.write(t, v, m, aggs[t])
         md = table_metadata(aggs[t], path)

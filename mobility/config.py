@@ -21,11 +21,16 @@ from mobility.vehicles import Vehicle, load_vehicle
 ID_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")  # always fullmatch (a trailing \n passes $)
 STEP_CONVENTIONS = ("thesis", "fastsim")
 GPS_LAG_SOURCES = ("config", "default", "auto")
+# kinematics estimators (issue 16): "smoother" (mobility.kinematics) or the thesis' filters
+KINEMATICS = ("smoother", "thesis")
+DEFAULT_KINEMATICS = "smoother"
+RECEIVER_PROFILES = ("autonomous", "dgps", "rtk")  # mobility.kinematics.PROFILES
+DEFAULT_UNCERTAINTY_DRAWS = 200
 
 KNOWN_KEYS = {
     "vehicle", "site", "date", "gps_lag_s", "elevation_filter_s", "ci_kpa", "motion_resistance",
     "hdop_max", "drawbar_n", "drawbar_angle_deg", "atmosphere", "can", "step", "soil", "min_sats", "allow_no_checksum",
-    "gap_split_s", "duty_bins_kw", "notes", "description",
+    "gap_split_s", "duty_bins_kw", "notes", "description", "kinematics", "receiver", "uncertainty_draws",
 }
 
 
@@ -74,6 +79,9 @@ class MissionConfig:
     atmosphere: Atmosphere = field(default_factory=Atmosphere)
     can: dict[str, Any] = field(default_factory=dict)
     step: str = "thesis"
+    kinematics: str = DEFAULT_KINEMATICS
+    receiver: str | None = None  # a receiver noise profile; None = by the GGA fix quality
+    uncertainty_draws: int = DEFAULT_UNCERTAINTY_DRAWS
     allow_no_checksum: bool = False
     gap_split_s: float = 5.0
 
@@ -133,6 +141,15 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
     step = d.get("step", D["step"])
     if step not in STEP_CONVENTIONS:
         raise InputError(src, f"'step' must be one of {STEP_CONVENTIONS}, got {step!r}")
+    kin = d.get("kinematics", D["kinematics"])
+    if kin not in KINEMATICS:
+        raise InputError(src, f"'kinematics' must be one of {KINEMATICS}, got {kin!r}")
+    receiver = d.get("receiver")
+    if receiver is not None and receiver not in RECEIVER_PROFILES:
+        raise InputError(src, f"'receiver' must be one of {RECEIVER_PROFILES}, got {receiver!r}")
+    draws = d.get("uncertainty_draws", D["uncertainty_draws"])
+    if isinstance(draws, bool) or not isinstance(draws, int) or not 0 <= draws <= 10000:
+        raise InputError(src, f"'uncertainty_draws' must be an integer 0-10000, got {draws!r}")
     soil = d.get("soil", D["soil"])
     if soil not in ("fine", "coarse"):
         raise InputError(src, f"'soil' must be \"fine\" or \"coarse\", got {soil!r}")
@@ -174,6 +191,9 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
         atmosphere=atmosphere,
         can=can,
         step=step,
+        kinematics=kin,
+        receiver=receiver,
+        uncertainty_draws=draws,
         allow_no_checksum=bool(d.get("allow_no_checksum", D["allow_no_checksum"])),
         gap_split_s=_float(src, d, "gap_split_s", D["gap_split_s"], positive=True),
     )

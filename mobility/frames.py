@@ -52,7 +52,7 @@ dh/dt: the step a smoother replaces), ``track`` (moving, grade, heading, turning
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime
 from functools import lru_cache
 
@@ -676,6 +676,58 @@ def assemble(g: SecondGrid, epsg: int, speeds: GpsSpeeds, speed_source: np.ndarr
     return conform(frames.drop("sec"), FRAMES_1HZ, "frames_1hz")
 
 
+# --------------------------------------------------------------------------- smoother (issue 16)
+
+KIN_COLUMNS = ("speed_sd_mps", "accel_sd_mps2", "speed_accel_corr", "dhdt_sd_mps", "grade_sd")
+
+
+def speed_spikes(accel: np.ndarray, seg: np.ndarray, amax: float) -> np.ndarray:
+    """Seconds between a +A and a −A acceleration (the ``speed_spike`` flag of step 5)."""
+    big = np.abs(accel) > amax
+    pp, qq = _neighbours(np.isfinite(accel), seg)
+    spike = np.zeros(len(accel), dtype=bool)
+    okn = (pp >= 0) & (qq >= 0)
+    spike[okn] = big[pp[okn]] & big[qq[okn]] & (accel[pp[okn]] * accel[qq[okn]] < 0)
+    return spike
+
+
+def smoothed_kinematics(g: SecondGrid, speeds: GpsSpeeds, speed_source: np.ndarray, alt_m: np.ndarray,
+                        lag_s: float, spikes: np.ndarray, epochs: pl.DataFrame, cfg: MissionConfig):
+    """Speed, acceleration, dh/dt, grade and their variances from :mod:`mobility.kinematics` (the
+    mission.toml ``kinematics = "smoother"`` default): SOG (lag-corrected inside the smoother),
+    the speed from positions where SOG is missing, the height; the speed spikes' SOG is left out.
+    The receiver's noise prior is ``cfg.receiver`` or the epochs' most common GGA fix quality."""
+    from mobility import kinematics as K
+
+    src = np.asarray(speed_source, dtype=object)
+    inp = K.make_inputs(g.t_s, g.seg, g.has_fix, np.where(src == "sog", speeds.speed_mps, np.nan),
+                        np.where(src == "positions", speeds.speed_mps, np.nan), alt_m, g.arr("hdop"), lag_s,
+                        exclude=spikes)
+    fq = epochs["fix_quality"].cast(pl.Float64).fill_null(np.nan).to_numpy() if "fix_quality" in epochs.columns else None
+    return K.smooth_kinematics(inp, K.profile_for(fq, cfg.receiver))
+
+
+def kin_info(kin) -> dict:
+    """The smoother's fitted hyper-parameters as ``kin_*`` facts (mission_info), from which later
+    stages regenerate its posterior (mobility.uncertainty)."""
+    from mobility.kinematics import params_to_info
+
+    return params_to_info(kin.params)
+
+
+def kin_columns(kin, n: int) -> list[pl.Series]:
+    """The smoother's standard deviations as frames columns (null under ``kinematics = "thesis"``)."""
+    if kin is None:
+        return [pl.Series(c, [None] * n, dtype=pl.Float64) for c in KIN_COLUMNS]
+
+    def s(name, a):
+        return pl.Series(name, a, dtype=pl.Float64).fill_nan(None)
+
+    return [s("speed_sd_mps", kin.speed_sd_mps), s("accel_sd_mps2", kin.accel_sd_mps2),
+            s("speed_accel_corr", kin.speed_accel_corr), s("dhdt_sd_mps", kin.dhdt_sd_mps),
+            s("grade_sd", kin.grade_sd)]
+
+
 # --------------------------------------------------------------------------- main
 
 @dataclass(frozen=True)
@@ -703,14 +755,22 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
                       clock_offset_s=_cfg_num(cfg, "clock_offset_s") if timing else None,
                       clock_drift=_cfg_num(cfg, "clock_drift") if timing else None)
     H = g.arr("_h")
-    kin = kinematics(g.t_s, g.arr("x_m"), g.arr("y_m"), H, speeds.speed_mps, g.seg, g.has_fix,
-                     lag_s=alignment.gps_lag_s, elevation_filter_s=cfg.elevation_filter_s)
+    kin = thesis = kinematics(g.t_s, g.arr("x_m"), g.arr("y_m"), H, speeds.speed_mps, g.seg, g.has_fix,
+                              lag_s=alignment.gps_lag_s, elevation_filter_s=cfg.elevation_filter_s)
+    smooth = None
+    if cfg.kinematics == "smoother":  # issue 16: speed, acceleration, dh/dt and grade from the smoother
+        smooth = smoothed_kinematics(g, speeds, speed_source, H, alignment.gps_lag_s,
+                                     speed_spikes(thesis.accel_mps2, g.seg, cfg.vehicle.max_accel_mps2), f, cfg)
+        kin = Kinematics(smooth.speed_mps, smooth.accel_mps2, thesis.alt_filtered_m, smooth.dhdt_mps)
     trk = track(g, kin, speeds.speed_mps, epsg)
-    gps_flag = quality_flags(g, kin.accel_mps2, cfg)
+    if smooth is not None:  # the road grade θ itself, on the same seconds as the thesis' dh/dt / v
+        trk = replace(trk, grade=np.where(np.isfinite(trk.grade), smooth.grade, np.nan))
+    gps_flag = quality_flags(g, thesis.accel_mps2, cfg)  # flags judge the raw data: Eq. 11 accelerations
     can1 = None
     if can is not None and alignment.can_aligned:
         can1 = can_to_1hz(can, alignment.can_clock_offset_s, alignment.can_clock_drift, cfg.vehicle, radius)
     frames = assemble(g, epsg, speeds, speed_source, kin, trk, gps_flag, can1)
+    frames = frames.with_columns(kin_columns(smooth, frames.height))
     if not np.isfinite(H).any():
         height = "none: the log has no altitude; dh/dt and grade taken as 0 (flat ground)"
     else:
@@ -720,6 +780,7 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
         "receivers_dropped": dropped, "utm_epsg": epsg, "gap_split_s": cfg.gap_split_s,
         "height": height, "moving_thresholds_mps": (V_ON_MPS, V_OFF_MPS),
         **alignment.as_dict(),
+        "kinematics": cfg.kinematics, **({} if smooth is None else kin_info(smooth)),
         "n_segments": g.n_segments, "n_seconds": int(frames.height),
         "n_seconds_with_fix": int(g.has_fix.sum()),
         "n_gps_flagged": int(frames["gps_ok"].not_().sum()),

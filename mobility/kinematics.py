@@ -46,10 +46,10 @@ Public API: :func:`smooth_kinematics` (frames-level: arrays in, a :class:`Kinema
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import cho_solve_banded, cholesky_banded, expm
+from scipy.linalg import cho_solve_banded, cholesky_banded
 from scipy.linalg.lapack import dtbtrs
 from scipy.optimize import minimize
 
@@ -59,7 +59,7 @@ POS_SPEED_FACTOR = 6.0  # speed from positions: noise = this × the SOG noise (p
 PRIOR_SD = (15.0, 3.0)  # speed channel prior at a segment's first node: v (m/s), a (m/s²)
 PRIOR_SD_H = (100.0, 0.3)  # height channel prior: H (m, about the first fix), θ (grade)
 GRADE_MIN_STEP_M = 0.02  # Δs floor for the grade random walk (keeps Q invertible at rest)
-FIT_MAX_NODES = 20000  # hyper-parameters are fitted on at most this many seconds (whole segments)
+FIT_MAX_NODES = 8000  # hyper-parameters are fitted on at most this many seconds (whole segments)
 
 
 @dataclass(frozen=True)
@@ -91,9 +91,8 @@ BOUNDS = {
     "sigma_h": (0.005, 5.0), "q_drift": (1e-7, 1.0), "q_grade": (1e-9, 1e-3),
 }
 DEFAULT_MOTION = {"sigma_a": 0.4, "tau_a": 4.0, "q_grade": 2e-6}
-import os as _os  # noqa: E402  (experiment switches, removed before landing)
-SPEED_FIT = tuple(_os.environ.get("KIN_SPEED_FIT", "sigma_a,tau_a,sigma_v").split(","))
-HEIGHT_FIT = tuple(_os.environ.get("KIN_HEIGHT_FIT", "sigma_h,q_drift,q_grade").split(","))
+SPEED_FIT = ("sigma_a", "tau_a", "sigma_v")  # fitted by maximum likelihood, per mission
+HEIGHT_FIT = ("sigma_h", "q_drift", "q_grade")
 
 
 # ----------------------------------------------------------------------------- the banded chain
@@ -237,18 +236,19 @@ def _marginal_cov(U: np.ndarray, N: int, d: int, link: np.ndarray) -> np.ndarray
 # ----------------------------------------------------------------------------- models
 
 def singer_model(sigma_a: float, tau_a: float, dt: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Exact discretisation (Van Loan 1978) of dv = a dt, da = −a/τ dt + √(2σ²/τ) dW over dt:
-    (F, Q), 2×2 each."""
-    A = np.array([[0.0, 1.0], [0.0, -1.0 / tau_a]])
-    L = np.array([[0.0], [math.sqrt(2.0 * sigma_a ** 2 / tau_a)]])
-    M = np.zeros((4, 4))
-    M[:2, :2] = -A
-    M[:2, 2:] = L @ L.T
-    M[2:, 2:] = A.T
-    E = expm(M * dt)
-    F = E[2:, 2:].T
-    Q = F @ E[:2, 2:]
-    return F, 0.5 * (Q + Q.T)
+    """Exact discretisation of dv = a dt, da = −a/τ dt + √(2σ²/τ) dW over dt (Singer 1970):
+    (F, Q), 2×2 each. With β = 1/τ, q = 2σ²β, e₁ = e^{−βΔ}, e₂ = e^{−2βΔ}:
+    F = [[1, (1−e₁)/β], [0, e₁]], Q₁₁ = q/β²·(Δ − 2(1−e₁)/β + (1−e₂)/2β),
+    Q₁₂ = q/β²·((1−e₁) − (1−e₂)/2), Q₂₂ = q·(1−e₂)/2β (the Van Loan integral in closed form)."""
+    b = 1.0 / tau_a
+    q = 2.0 * sigma_a ** 2 * b
+    u1 = -math.expm1(-b * dt)  # 1 - e1
+    u2 = -math.expm1(-2.0 * b * dt)  # 1 - e2
+    F = np.array([[1.0, u1 / b], [0.0, 1.0 - u1]])
+    q11 = q / b ** 2 * (dt - 2.0 * u1 / b + u2 / (2.0 * b))
+    q12 = q / b ** 2 * (u1 - u2 / 2.0)
+    q22 = q * u2 / (2.0 * b)
+    return F, np.array([[q11, q12], [q12, q22]])
 
 
 def grade_model(ds: np.ndarray, dt: np.ndarray, q_drift: float, q_grade: float) -> tuple[np.ndarray, np.ndarray]:
@@ -335,6 +335,22 @@ def _links(inp: _Inputs) -> np.ndarray:
     return (seg[1:] == seg[:-1]) & (seg[1:] >= 0) & (np.diff(inp.t_s) > 0)
 
 
+def _segment_first(x: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """Per row, the first finite value of ``x`` in the row's segment (0 where none): the prior
+    mean of a segment's first node."""
+    n = len(x)
+    out = np.zeros(n)
+    ok = np.isfinite(x) & (seg >= 0)
+    if not ok.any():
+        return out
+    first = np.full(int(seg.max()) + 1, n)
+    np.minimum.at(first, seg[ok], np.flatnonzero(ok))
+    s_ = np.clip(seg, 0, None)
+    has = (seg >= 0) & (first[s_] < n)
+    out[has] = x[first[s_][has]]
+    return out
+
+
 def _speed_posterior(inp: _Inputs, p: dict, want_cov=True) -> ChainPosterior:
     n = len(inp.t_s)
     F1, Q1 = singer_model(p["sigma_a"], p["tau_a"])
@@ -352,8 +368,7 @@ def _speed_posterior(inp: _Inputs, p: dict, want_cov=True) -> ChainPosterior:
     Q[st_step] *= STILL_Q
     node, H, y, r = _speed_measurements(inp, p["sigma_v"])
     m0 = np.zeros((n, 2))
-    first = np.where(np.isfinite(inp.sog), inp.sog, np.nan)
-    m0[:, 0] = np.nan_to_num(first, nan=0.0)
+    m0[:, 0] = _segment_first(np.where(np.isfinite(inp.sog), inp.sog, inp.v_pos), inp.seg)
     P0 = np.zeros((n, 2, 2))
     P0[:, 0, 0] = PRIOR_SD[0] ** 2
     P0[:, 1, 1] = PRIOR_SD[1] ** 2
@@ -376,7 +391,7 @@ def _height_posterior(inp: _Inputs, p: dict, v: np.ndarray, want_cov=True) -> Ch
     m0 = np.zeros((n, 2))
     h0 = inp.height.copy()
     # prior mean: the segment's first height (forward-filled)
-    m0[:, 0] = np.nan_to_num(h0, nan=float(np.nanmedian(inp.height)) if ok.any() else 0.0)
+    m0[:, 0] = _segment_first(np.where(ok, h0, np.nan), inp.seg)
     P0 = np.zeros((n, 2, 2))
     P0[:, 0, 0] = PRIOR_SD_H[0] ** 2
     P0[:, 1, 1] = PRIOR_SD_H[1] ** 2
@@ -399,7 +414,7 @@ def _fit(names, x0, fun, bounds):
 
     z0 = np.clip(np.log(x0), lo, hi)
     res = minimize(neg, z0, method="Nelder-Mead",
-                   options={"xatol": 0.02, "fatol": 0.05, "maxfev": 300, "initial_simplex": None})
+                   options={"xatol": 0.05, "fatol": 0.1, "maxfev": 160})
     z = np.clip(res.x, lo, hi)
     return dict(zip(names, np.exp(z).tolist())), float(-res.fun), int(res.nfev)
 
@@ -483,6 +498,23 @@ def profile_for(fix_quality: np.ndarray | None, name: str | None = None) -> Rece
     return PROFILES["autonomous"]
 
 
+def _rows_with_speed(inp: _Inputs, p: dict) -> np.ndarray:
+    """Rows that get a speed: a fix, in a segment, inside the span its measurements cover."""
+    n = len(inp.t_s)
+    node, *_ = _speed_measurements(inp, p["sigma_v"])
+    cover = np.zeros(n, bool)
+    if len(node):
+        segn = inp.seg[node]
+        lo = np.full(int(inp.seg.max()) + 1, n)
+        hi = np.full(int(inp.seg.max()) + 1, -1)
+        np.minimum.at(lo, segn, node)
+        np.maximum.at(hi, segn, node)
+        rows = np.arange(n)
+        s_ = np.clip(inp.seg, 0, None)
+        cover = (inp.seg >= 0) & (rows >= lo[s_]) & (rows <= hi[s_])
+    return cover & inp.has_fix
+
+
 def smooth_kinematics(inp: _Inputs, prior: ReceiverPrior, params: dict | None = None,
                       fit: bool = True) -> Kinematics:
     """Speed, acceleration, dh/dt and grade from the smoother on every row of ``inp`` (the frames'
@@ -499,16 +531,7 @@ def smooth_kinematics(inp: _Inputs, prior: ReceiverPrior, params: dict | None = 
     sa = np.sqrt(sp.cov[:, 1, 1])
     corr = sp.cov[:, 0, 1] / (sv * sa)
     hp = _height_posterior(inp, p, v) if np.isfinite(inp.height).any() else None
-    # rows with a speed: a fix, in a segment, and inside the span the measurements cover
-    node, *_ = _speed_measurements(inp, p["sigma_v"])
-    cover = np.zeros(n, bool)
-    if len(node):
-        segn = inp.seg[node]
-        for s_ in np.unique(segn):
-            rows = np.flatnonzero(inp.seg == s_)
-            nn = node[segn == s_]
-            cover[rows[(rows >= nn.min()) & (rows <= nn.max())]] = True
-    ok = cover & inp.has_fix
+    ok = _rows_with_speed(inp, p)
     vc = np.clip(v, 0.0, None)
     if hp is not None:
         th = hp.mean[:, 1]
@@ -533,8 +556,7 @@ def kinematic_draws(inp: _Inputs, params: dict, n_draws: int, seed: int = 0) -> 
     NaN where :func:`smooth_kinematics` gives NaN."""
     rng = np.random.default_rng(seed)
     n = len(inp.t_s)
-    k = smooth_kinematics(inp, PROFILES["autonomous"], params)
-    ok = np.isfinite(k.speed_mps)
+    ok = _rows_with_speed(inp, params)
     sp = _speed_posterior(inp, params, want_cov=False)
     xs = sp.draws(n_draws, rng)
     v = np.clip(xs[:, :, 0], 0.0, None)
@@ -549,15 +571,43 @@ def kinematic_draws(inp: _Inputs, params: dict, n_draws: int, seed: int = 0) -> 
             "dhdt_mps": np.where(nan, np.nan, th * v), "grade": np.where(nan, np.nan, th)}
 
 
+def inputs_from_frames(frames, lag_s: float) -> _Inputs:
+    """The smoother's inputs from a ``frames_1hz`` table (its raw columns: ``speed_gps_mps`` with
+    ``speed_source``, ``alt_hae_m``, ``hdop``, ``segment``, ``gps_flag``; a row has a fix where it
+    has ``x_m``), so that a later stage regenerates exactly the posterior the frames stage used."""
+    import polars as pl
+
+    def col(c):
+        if c not in frames.columns:
+            return np.full(frames.height, np.nan)
+        return frames[c].cast(pl.Float64).fill_null(np.nan).to_numpy()
+
+    t = frames["utc"].dt.epoch("us").to_numpy() / 1e6
+    seg = frames["segment"].fill_null(-1).to_numpy()
+    has_fix = frames["x_m"].is_not_null().to_numpy()
+    src = frames["speed_source"].fill_null("").to_numpy()
+    vg = col("speed_gps_mps")
+    spike = frames["gps_flag"].fill_null("").str.contains("speed_spike").to_numpy()
+    return make_inputs(t, seg, has_fix, np.where(src == "sog", vg, np.nan), np.where(src == "positions", vg, np.nan),
+                       col("alt_hae_m"), col("hdop"), lag_s, exclude=spike,
+                       speed_accuracy_mps=col("speed_accuracy_mps") if "speed_accuracy_mps" in frames.columns else None,
+                       alt_accuracy_m=col("alt_accuracy_m") if "alt_accuracy_m" in frames.columns else None)
+
+
+PARAM_KEYS = ("sigma_a", "tau_a", "sigma_v", "sigma_h", "q_drift", "q_grade")
+
+
 def params_to_info(p: dict) -> dict:
-    return {f"kin_{k}": v for k, v in p.items()}
+    """The fitted hyper-parameters as flat ``kin_*`` entries of the frames' info (mission_info)."""
+    return {f"kin_{k}": v for k, v in p.items() if isinstance(v, int | float | str | bool)}
 
 
 def params_from_info(info: dict) -> dict | None:
-    p = {k[4:]: v for k, v in info.items() if k.startswith("kin_")}
-    return p or None
+    """The hyper-parameters back from the info (None if the frames used no smoother)."""
+    p = {k[4:]: v for k, v in (info or {}).items() if k.startswith("kin_")}
+    return p if all(k in p for k in PARAM_KEYS) else None
 
 
 __all__ = ["ChainPosterior", "Kinematics", "PROFILES", "ReceiverPrior", "chain_posterior", "fit_params",
-           "grade_model", "make_inputs", "profile_for", "singer_model", "smooth_kinematics",
-           "params_to_info", "params_from_info", "asdict"]
+           "grade_model", "inputs_from_frames", "kinematic_draws", "make_inputs", "profile_for", "singer_model",
+           "smooth_kinematics", "params_to_info", "params_from_info"]

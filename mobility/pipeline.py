@@ -142,19 +142,27 @@ def load_terrain_for(mission: Mission):
 
 def stage_power(frames: pl.DataFrame, cfg: MissionConfig, terrain=None) -> pl.DataFrame:
     from mobility.physics import compute_power
+    from mobility.uncertainty import add_power_sigma
 
-    return compute_power(frames, cfg, terrain)
+    return add_power_sigma(frames, compute_power(frames, cfg, terrain), cfg)
 
 
 def stage_aggregates(frames: pl.DataFrame, power: pl.DataFrame, cfg: MissionConfig,
-                     alignment: Alignment | None) -> dict[str, pl.DataFrame]:
+                     alignment: Alignment | None, info: dict | None = None) -> dict[str, pl.DataFrame]:
+    """The per-mission aggregates. ``info`` (the frames stage's facts, ``mission_info``) carries the
+    kinematics smoother's hyper-parameters, from which the totals' σ are drawn (issue 16)."""
     from mobility.duty import duty_cycle, exceedance, mission_summary
     from mobility.stats import validation
+    from mobility.uncertainty import mission_uncertainty
 
+    unc = mission_uncertainty(frames, power, cfg, info, alignment)  # issue 16: σ of the totals, duty intervals
+    summary = mission_summary(frames, power, cfg, alignment)
+    summary = summary.with_columns([pl.lit(v, dtype=pl.Int64 if k == "uncertainty_draws" else pl.Float64).alias(k)
+                                    for k, v in unc.summary_columns(power, frames).items()])
     return {
-        "duty_cycle": duty_cycle(power, frames, cfg.vehicle.duty_bins_kw),
+        "duty_cycle": unc.duty_columns(duty_cycle(power, frames, cfg.vehicle.duty_bins_kw), power, frames),
         "exceedance": exceedance(power, frames),
-        "mission_summary": mission_summary(frames, power, cfg, alignment),
+        "mission_summary": summary,
         "validation": validation(frames, power),
     }
 
@@ -225,7 +233,7 @@ def run_mission(path: str | Path, vehicle_id: str | None = None,
     can = stage_can(mission, cfg)
     fr = stage_frames(gps, cfg, can if can.n_frames else None)
     power = stage_power(fr.frames, cfg, load_terrain_for(mission))
-    aggs = stage_aggregates(fr.frames, power, cfg, fr.alignment)
+    aggs = stage_aggregates(fr.frames, power, cfg, fr.alignment, fr.info)
     rejects = combine_rejects(gps.rejects, can.rejects)
     out: dict[str, Any] = {
         "gps_fixes": gps.fixes,

@@ -38,6 +38,11 @@ def power_png(power: pl.DataFrame, max_points: int = 4000) -> bytes:
         for col, label in TERMS:
             if col in p.columns and p[col].abs().max():
                 ax.plot(t_min, p[col], lw=0.6, label=label)
+        if "p_mobility_sigma_kw" in p.columns and p["p_mobility_sigma_kw"].null_count() < p.height:
+            # issue 16: the 95 % band of P_mobility (± 1.96 σ, kinematics and vehicle tolerances)
+            mid = p["p_mobility_kw"].to_numpy()
+            half = 1.96 * p["p_mobility_sigma_kw"].fill_null(float("nan")).to_numpy()
+            ax.fill_between(t_min, mid - half, mid + half, color="0.6", alpha=0.45, lw=0, label="95 % band")
         ax.plot(t_min, p["p_mobility_kw"], lw=0.9, color="k", label="mobility (sum)")
         if p["p_drivewheel_kw"].null_count() < p.height:
             ax.plot(t_min, p["p_drivewheel_kw"], lw=0.7, color="r", alpha=0.7, label="measured (CAN)")

@@ -101,6 +101,23 @@ class Vehicle:
     duty_bins_kw: tuple[float, ...] = tuple(THESIS_BINS_KW)
     gps_antenna_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x rearwards of front axle, y left, z up
     sources: tuple[str, ...] = ()
+    # tolerances (one standard deviation, same unit as the value) of the parameters the power's
+    # uncertainty propagates (issue 16; mobility.uncertainty); 0 = taken as exact
+    mass_kg_sd: float = 0.0
+    crr_sd: float = 0.0
+    drag_coefficient_sd: float = 0.0
+    frontal_area_m2_sd: float = 0.0
+
+    @property
+    def cda_m2(self) -> float:
+        """Drag area C_D·A_f, m²."""
+        return self.drag_coefficient * self.frontal_area_m2
+
+    @property
+    def cda_m2_sd(self) -> float:
+        """Standard deviation of C_D·A_f (m²) from those of C_D and A_f (independent)."""
+        return math.hypot(self.frontal_area_m2 * self.drag_coefficient_sd,
+                          self.drag_coefficient * self.frontal_area_m2_sd)
 
     @property
     def weight_n(self) -> float:
@@ -144,6 +161,9 @@ def _num(src: str, table: dict, key: str, *, required: bool = True, positive: bo
     return v
 
 
+SD_KEYS = ("mass_kg_sd", "crr_sd", "drag_coefficient_sd", "frontal_area_m2_sd")
+
+
 def vehicle_from_dict(d: dict[str, Any], src: str = "<vehicle>", vid: str | None = None) -> Vehicle:
     """Build and validate a Vehicle from a parsed TOML table. Errors name ``src`` and the key."""
     known = {
@@ -151,6 +171,7 @@ def vehicle_from_dict(d: dict[str, Any], src: str = "<vehicle>", vid: str | None
         "rolling_radius_m", "crr", "final_drive", "gears", "drivetrain_efficiency",
         "wheel_inertia_kg_m2", "max_accel_mps2", "max_speed_mps", "tracked", "engine", "accessory",
         "duty_bins_kw", "gps_antenna_m", "sources", "base", "notes",
+        *SD_KEYS,
     }
     unknown = sorted(set(d) - known)
     if unknown:
@@ -186,6 +207,9 @@ def vehicle_from_dict(d: dict[str, Any], src: str = "<vehicle>", vid: str | None
         except InputError as e:
             raise InputError(src, e.message.replace("vehicle:", f"vehicle {where}:")) from None
         axles.append(axle)
+    for k in SD_KEYS:
+        if k in d and (isinstance(d[k], bool) or not isinstance(d[k], int | float) or d[k] < 0):
+            raise InputError(src, f"vehicle: '{k}' must be a number >= 0 (a standard deviation), got {d[k]!r}")
     share = sum(a.load_share for a in axles)
     if abs(share - 1.0) > 1e-6:
         raise InputError(src, f"vehicle: axle load_share values sum to {share:.4f}, must sum to 1")
@@ -224,6 +248,7 @@ def vehicle_from_dict(d: dict[str, Any], src: str = "<vehicle>", vid: str | None
         duty_bins_kw=tuple(bins) if bins is not None else tuple(THESIS_BINS_KW),
         gps_antenna_m=tuple(float(x) for x in d.get("gps_antenna_m", (0.0, 0.0, 0.0))),
         sources=tuple(d.get("sources", ())),
+        **{k: _num(src, d, k, required=False, positive=False, default=0.0) for k in SD_KEYS},
     )
 
 

@@ -58,10 +58,13 @@ class IngestSummary:
                 rows = con.execute("""
                     select s.vehicle_id, s.mission_id, m.vehicle_type, coalesce(m.site, '') as site,
                            round(s.maneuver_time_h, 2) as hours, round(s.distance_km, 1) as km,
-                           round(s.avg_positive_power_kw, 1) as avg_pos_kw,
+                           coalesce(printf('%.1f ± %.1f', s.avg_positive_power_kw, s.avg_positive_power_sigma_kw),
+                                    printf('%.1f', s.avg_positive_power_kw)) as avg_pos_kw,
                            round(s.peak20_avg_positive_kw, 1) as peak20_kw,
-                           round(s.positive_energy_kwh, 2) as e_pos_kwh,
-                           round(s.negative_energy_kwh, 2) as e_neg_kwh,
+                           coalesce(printf('%.2f ± %.2f', s.positive_energy_kwh, s.positive_energy_sigma_kwh),
+                                    printf('%.2f', s.positive_energy_kwh)) as e_pos_kwh,
+                           coalesce(printf('%.2f ± %.2f', s.negative_energy_kwh, s.negative_energy_sigma_kwh),
+                                    printf('%.2f', s.negative_energy_kwh)) as e_neg_kwh,
                            round(v.ape_avg_positive * 100, 1) as ape_pct
                     from mission_summary s join missions m using (vehicle_id, mission_id)
                     left join (select * from validation where segment = 'all') v

@@ -25,8 +25,10 @@ def _md(con, sql: str) -> str:
 QUERIES = {
     "Missions": """
         select m.vehicle_id, m.mission_id, m.vehicle_type, m.site, m.status, m.gps_epochs, m.can_frames,
-               m.rejects, s.maneuver_time_h, s.distance_km, s.avg_positive_power_kw, s.share_positive,
-               s.peak20_avg_positive_kw, s.positive_energy_kwh, s.negative_energy_kwh
+               m.rejects, s.maneuver_time_h, s.distance_km, s.avg_positive_power_kw,
+               s.avg_positive_power_sigma_kw as "± avg+ kW", s.share_positive,
+               s.peak20_avg_positive_kw, s.positive_energy_kwh, s.positive_energy_sigma_kwh as "± E+ kWh",
+               s.negative_energy_kwh, s.negative_energy_sigma_kwh as "± E- kWh"
         from missions m left join mission_summary s using (vehicle_id, mission_id) order by 1, 2""",
     "Validation against measured drivewheel power (whole mission)": """
         select vehicle_id, mission_id, n, avg_pred_kw, avg_meas_kw, avg_pos_pred_kw, avg_pos_meas_kw,

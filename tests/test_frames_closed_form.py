@@ -58,7 +58,9 @@ def circle(t, radius_m, v_mps):
 
 
 def cfg(**kw):
-    d = {"vehicle": "equinox-2005", "gps_lag_s": 0}
+    # these tests pin the thesis' filters (Eq. 11, the 5-s height mean); the smoother (issue 16,
+    # the default) has its own closed-form tests in tests/test_kinematics_smoother.py
+    d = {"vehicle": "equinox-2005", "gps_lag_s": 0, "kinematics": "thesis"}
     d.update(kw)
     return parse_mission(d)
 
@@ -143,7 +145,7 @@ def test_constant_acceleration_and_lag_shift():
 def test_default_lag_is_two_seconds():
     t = np.arange(30.0)
     lat, lon = straight(5 * t)
-    r = build_frames(fixes_from(t, lat, lon, 100.0, 5.0), parse_mission({"vehicle": "equinox-2005"}))
+    r = build_frames(fixes_from(t, lat, lon, 100.0, 5.0), parse_mission({"vehicle": "equinox-2005", "kinematics": "thesis"}))
     assert r.info["gps_lag_s"] == 2.0 and r.info["gps_lag_method"] == "default"
 
 

@@ -72,7 +72,7 @@ def rmse(x, y, m):
 
 
 def test_ublox_10hz_against_ground_truth_with_auto_lag(data):
-    cfg = parse_mission({"vehicle": "generic-car", "gps_lag_s": "auto"})
+    cfg = parse_mission({"vehicle": "generic-car", "gps_lag_s": "auto", "kinematics": "thesis"})
     r = build_frames(gnss_fixes(), cfg, data["can"], gnss_pairs=data["pairs"])
     i = r.info
     assert i["receiver_rate_hz"] == pytest.approx(10, rel=0.01)
@@ -121,3 +121,23 @@ def test_qcom_half_hz_receiver_left_as_gaps(data):
     assert f.info["receiver_rate_hz"] == pytest.approx(0.5, rel=0.05)
     assert fr.filter(pl.col("n_epochs") == 0)["speed_mps"].is_null().all()
     assert with_fix.height == 30 and fr.height <= 60
+
+
+def test_smoother_beats_the_thesis_filters_against_the_pose(data):
+    """Issue 16: the kinematics smoother (the default) against the same ground truth as above is
+    more accurate than the thesis' filters (measured there: 0.042 m/s, 0.085 m/s²); measured here
+    0.040 m/s and 0.066 m/s², and its acceleration band (±1.96 σ) covers the truth."""
+    out = {}
+    for kin in ("thesis", "smoother"):
+        cfg = parse_mission({"vehicle": "generic-car", "gps_lag_s": "auto", "kinematics": kin})
+        f = build_frames(gnss_fixes(), cfg, data["can"], gnss_pairs=data["pairs"]).frames
+        sec = f["utc"].dt.epoch("us").to_numpy() / 1e6
+        v_gt, a_gt, inside = truth_1hz(data, sec)
+        v, a = f["speed_mps"].to_numpy().astype(float), f["accel_mps2"].to_numpy().astype(float)
+        out[kin] = (rmse(v, v_gt, inside)[0], rmse(a, a_gt, inside)[0], f, a_gt, inside)
+    (ev_t, ea_t, *_), (ev_s, ea_s, f, a_gt, inside) = out["thesis"], out["smoother"]
+    assert ev_s < ev_t and ev_s < 0.042
+    assert ea_s < ea_t and ea_s < 0.075
+    sa = f["accel_sd_mps2"].to_numpy().astype(float)
+    m = inside & np.isfinite(sa)
+    assert np.mean(np.abs(f["accel_mps2"].to_numpy().astype(float)[m] - a_gt[m]) <= 1.96 * sa[m]) >= 0.9

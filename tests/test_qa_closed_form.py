@@ -138,7 +138,8 @@ def _build(landing: Path):
     for t in range(76):
         v, s = (0.0, 0.0) if t <= 20 else ((t - 20.0), 0.5 * (t - 20) ** 2) if t <= 35 else (15.0, 112.5 + 15.0 * (t - 35))
         samp.append((t, 0.0, s, 200.0, v, 0.0))
-    put(landing, "equinox-2005", "c-accel", nmea(samp), EQ)
+    # the thesis' filters (Eq. 11 central difference): exact at every second of the ramp
+    put(landing, "equinox-2005", "c-accel", nmea(samp), EQ + 'kinematics = "thesis"\n')
     w = 3.0 / 10.0  # circle R = 10 m at 3 m/s, clockwise
     put(landing, "equinox-2005", "d-circle",
         nmea([(t, 10 * math.sin(w * t), 10 * math.cos(w * t), 200.0, 3.0, math.degrees(w * t) + 90) for t in range(120)]), EQ)

@@ -1,0 +1,152 @@
+"""Kinematics before (the thesis' filters) and after (the smoother), against the proving ground's
+truth (issue 16).
+
+    python benchmarks/eval_kinematics.py [--seeds 101 202] [--scale 1.0] [--workdir /tmp/eval-kinematics]
+
+For each seed: ``mobility simulate``'s sample fleet (mobility.simulate.build_sample_fleet, the
+truth written beside the landing folder), then every mission with a truth through the pipeline's
+stages (mobility.pipeline: the functions the Dagster assets call) twice, ``kinematics = "thesis"``
+and ``"smoother"``, in one process. Per mission, over the moving seconds (true speed > 0.3 m/s):
+
+* error of the average positive power: |mean max(P,0) − mean max(P_true,0)| / mean max(P_true,0)
+  (P = p_mobility_kw per second, the figures of issue 16's table);
+* per-second RMSE (kW) of p_mobility, p_grade, p_inertia against the true per-second terms;
+* band coverage: share of those seconds with |P − P_true| ≤ 1.96·p_mobility_sigma_kw (smoother);
+* positive energy: the mission summary's value ± its σ against the true positive energy.
+
+Also the floor of the inertia term: the RMSE of m(1+γ)·a·V when a is the central difference of the
+*true* 1 Hz speed (no receiver noise at all): what 1 Hz sampling alone cannot resolve.
+Prints one table per receiver group (max and mean over missions and seeds) and per mission.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mobility import pipeline  # noqa: E402
+from mobility.simulate.fleet import build_sample_fleet  # noqa: E402
+from mobility.vehicles import load_vehicle  # noqa: E402
+
+GROUPS = {"trimble": "Equinox, Trimble 132", "garmin": "Equinox, Garmin 18",
+          "stryker": "Stryker, Fort Lewis and Pohakuloa"}
+
+
+def group_of(vehicle_id: str, mission_id: str) -> str:
+    if vehicle_id.startswith("stryker"):
+        return "stryker"
+    return "trimble" if mission_id.endswith("trimble") else "garmin"
+
+
+def run(path: Path, kinematics: str):
+    mission, cfg = pipeline.register(path)
+    cfg = dataclasses.replace(cfg, kinematics=kinematics)
+    t0 = time.process_time()
+    gps = pipeline.stage_gps(mission, cfg)
+    can = pipeline.stage_can(mission, cfg)
+    t1 = time.process_time()
+    fr = pipeline.stage_frames(gps, cfg, can if can.frames else None)
+    t2 = time.process_time()
+    power = pipeline.stage_power(fr.frames, cfg, pipeline.load_terrain_for(mission))
+    aggs = pipeline.stage_aggregates(fr.frames, power, cfg, fr.info)
+    t3 = time.process_time()
+    return fr.frames, power, aggs, {"read_s": t1 - t0, "frames_s": t2 - t1, "power_aggs_s": t3 - t2}
+
+
+def metrics(power: pl.DataFrame, truth: pl.DataFrame, summary: pl.DataFrame) -> dict:
+    j = power.join(truth, on="utc", suffix="_t", how="inner").filter(pl.col("speed_mps") > 0.3)
+    a = j["p_mobility_kw"].clip(0, None).mean()
+    b = j["p_mobility_kw_t"].clip(0, None).mean()
+    out = {"err": abs(a - b) / b}
+    for c in ("p_mobility_kw", "p_grade_kw", "p_inertia_kw"):
+        d = (j[c] - j[c + "_t"]).drop_nulls().to_numpy()
+        out[c] = float(np.sqrt(np.mean(d * d)))
+    if "p_mobility_sigma_kw" in j.columns and j["p_mobility_sigma_kw"].null_count() < j.height:
+        e = (j["p_mobility_kw"] - j["p_mobility_kw_t"]).to_numpy()
+        s = j["p_mobility_sigma_kw"].fill_null(np.nan).to_numpy()
+        ok = np.isfinite(e) & np.isfinite(s)
+        out["coverage"] = float(np.mean(np.abs(e[ok]) <= 1.96 * s[ok]))
+    else:
+        out["coverage"] = float("nan")
+    # positive energy of the whole mission (valid seconds, as the summary) against the truth
+    e_true = float(truth.join(power.select("utc"), on="utc")["p_mobility_kw"].clip(0, None).sum() / 3600.0)
+    out["e_pos"] = float(summary["positive_energy_kwh"][0])
+    sig = summary["positive_energy_sigma_kwh"][0] if "positive_energy_sigma_kwh" in summary.columns else None
+    out["e_pos_sigma"] = float("nan") if sig is None else float(sig)
+    out["e_pos_true"] = e_true
+    return out
+
+
+def inertia_floor(truth: pl.DataFrame, vehicle_id: str) -> float:
+    veh = load_vehicle("stryker-icv" if vehicle_id.startswith("stryker") else "equinox-2005")
+    v = truth["speed_mps"].to_numpy()
+    k = veh.mass_kg * (1 + truth["gamma"].to_numpy()) / 1000.0
+    e = truth["p_inertia_kw"].to_numpy() - k * np.gradient(v) * v
+    mv = v > 0.3
+    return float(np.sqrt(np.mean(e[mv] ** 2)))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[101, 202])
+    ap.add_argument("--scale", type=float, default=1.0)
+    ap.add_argument("--workdir", default="/tmp/eval-kinematics")
+    a = ap.parse_args(argv)
+    rows = []
+    for seed in a.seeds:
+        root = Path(a.workdir) / f"s{seed}"
+        land, truth_dir = root / "landing", root / "truth"
+        if not land.exists():
+            build_sample_fleet(land, seed=seed, scale=a.scale, truth_dir=truth_dir)
+        for md in sorted(land.glob("*/*")):
+            v, m = md.parent.name, md.name
+            tp = truth_dir / v / f"{m}.parquet"
+            if not tp.exists():
+                continue
+            truth = pl.read_parquet(tp)
+            for kin in ("thesis", "smoother"):
+                frames, power, aggs, cpu = run(md, kin)
+                r = metrics(power, truth, aggs["mission_summary"])
+                rows.append({"seed": seed, "vehicle": v, "mission": m, "group": group_of(v, m), "kinematics": kin,
+                             **r, **cpu, "inertia_floor": inertia_floor(truth, v)})
+            print(f"  seed {seed} {v}/{m} done", file=sys.stderr, flush=True)
+    df = pl.DataFrame(rows)
+    pl.Config.set_tbl_rows(200)
+    pl.Config.set_tbl_cols(30)
+    pl.Config.set_tbl_width_chars(250)
+    print("\n## Per receiver group (missions x seeds); err = error of the average positive power\n")
+    print("| receiver | kinematics | err max | err mean | RMSE P_mobility kW | RMSE P_grade kW | "
+          "RMSE P_inertia kW (floor) | 95 % band coverage min / mean | E+ within 2σ |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    for g, label in GROUPS.items():
+        for kin in ("thesis", "smoother"):
+            s = df.filter((pl.col("group") == g) & (pl.col("kinematics") == kin))
+            if s.height == 0:
+                continue
+            cov = s["coverage"].to_numpy()
+            cov_s = "-" if np.isnan(cov).all() else f"{np.nanmin(cov) * 100:.1f} / {np.nanmean(cov) * 100:.1f} %"
+            z = np.abs(s["e_pos"] - s["e_pos_true"]).to_numpy() / s["e_pos_sigma"].to_numpy()
+            zs = "-" if np.isnan(z).all() else f"{np.mean(z <= 2) * 100:.0f} %"
+            print(f"| {label} | {kin} | {s['err'].max() * 100:.1f} % | {s['err'].mean() * 100:.1f} % | "
+                  f"{s['p_mobility_kw'].mean():.2f} | {s['p_grade_kw'].mean():.2f} | {s['p_inertia_kw'].mean():.2f} "
+                  f"({s['inertia_floor'].mean():.2f}) | {cov_s} | {zs} |")
+    print("\n## Per mission\n")
+    print(df.select("seed", "vehicle", "mission", "kinematics", (pl.col("err") * 100).round(1).alias("err_%"),
+                    pl.col("p_mobility_kw").round(2), pl.col("p_grade_kw").round(2), pl.col("p_inertia_kw").round(2),
+                    pl.col("inertia_floor").round(2), (pl.col("coverage") * 100).round(1).alias("cov_%"),
+                    pl.col("e_pos").round(3), pl.col("e_pos_sigma").round(3), pl.col("e_pos_true").round(3),
+                    pl.col("frames_s").round(2), pl.col("power_aggs_s").round(2)))
+    cpu = df.group_by("kinematics").agg(pl.col("frames_s").sum(), pl.col("power_aggs_s").sum())
+    print("\nCPU seconds over all missions:", cpu.to_dicts())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

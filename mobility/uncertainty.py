@@ -1,0 +1,240 @@
+"""Every number with its uncertainty (issue 16): per-second σ of each power term, mission totals
+with σ, duty-cycle shares with an interval.
+
+Sources of uncertainty, and how they are propagated:
+
+* **Kinematics** — the smoother's posterior (:mod:`mobility.kinematics`): per second the variances
+  of speed v and acceleration a, their correlation, and the variance of dh/dt (``frames_1hz``
+  columns ``speed_sd_mps``, ``accel_sd_mps2``, ``speed_accel_corr``, ``dhdt_sd_mps``). Errors of
+  neighbouring seconds are correlated (an acceleration error integrates into the speed; a height
+  drift lasts minutes), which matters for sums over a mission, so totals use joint posterior
+  draws of the whole mission, regenerated from the frames and the fitted hyper-parameters.
+* **Vehicle parameters** — the catalog's tolerances (``mass_kg_sd``, ``crr_sd``,
+  ``drag_coefficient_sd``, ``frontal_area_m2_sd``; 0 = exact): one value per mission, so their
+  errors are fully correlated in time (a draw holds one mass for the whole mission).
+
+Per-second σ (``power_1hz.<term>_sigma_kw``): first-order (linearised) propagation of both
+through the thesis' terms P = R(m)·V + m·g·dh/dt + m(1+γ)·a·V + ½ρ·C_DA·V³ + F·cos Θ·V:
+σ²_P = ∇_{v,a}Pᵀ Σ_{v,a} ∇_{v,a}P + (m·g·σ_dh/dt)² + Σ_p (∂P/∂p·σ_p)², with ∂R/∂m by a finite
+difference of the motion-resistance model (the VTI wheel numeric depends on the load) and
+∂R/∂Crr = R/Crr for the ``crr`` model. The ``fastsim`` step convention uses the same (thesis-form)
+derivatives. Under ``kinematics = "thesis"`` the filters give no variance: σ columns are null.
+
+Mission totals (``mission_summary``): ``n`` draws (``mission.toml`` ``uncertainty_draws``, default
+200; 0 = none) of the whole mission's power, same seconds and weights as the point values; σ is
+the standard deviation over the draws (``positive_energy_sigma_kwh``, ``negative_energy_sigma_kwh``,
+``avg_positive_power_sigma_kw``, ``share_positive_sigma``). Duty-cycle shares get
+``share_sigma`` (σ over the draws) and the 95 % interval ``share_lo``/``share_hi`` = share ∓ 1.96 σ,
+clipped to [0, 1]. Draws are seeded (``DRAW_SEED``): re-running gives identical numbers.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import polars as pl
+
+from mobility.vehicles import G_MPS2
+
+TERMS = ("p_mr_kw", "p_grade_kw", "p_inertia_kw", "p_drag_kw", "p_drawbar_kw")
+SIGMA_COLUMNS = tuple(t.replace("_kw", "_sigma_kw") for t in TERMS) + ("p_mobility_sigma_kw",)
+SUMMARY_SIGMA_COLUMNS = ("positive_energy_sigma_kwh", "negative_energy_sigma_kwh", "avg_positive_power_sigma_kw",
+                         "share_positive_sigma", "uncertainty_draws")
+DUTY_SIGMA_COLUMNS = ("share_sigma", "share_lo", "share_hi")
+DRAW_SEED = 16
+MASS_STEP = 1e-3  # relative mass step of the finite difference ∂R/∂m
+
+
+def _f64(df: pl.DataFrame, name: str, default: float = np.nan) -> np.ndarray:
+    if name not in df.columns:
+        return np.full(df.height, default)
+    return df.get_column(name).cast(pl.Float64).fill_null(np.nan).to_numpy()
+
+
+@dataclass
+class TermModel:
+    """Per-second coefficients of the power model (thesis form) and the parameter tolerances."""
+
+    r_kn: np.ndarray  # motion resistance, kN
+    dr_dm: np.ndarray  # kN per kg
+    dr_dcrr: np.ndarray  # kN per unit Crr
+    gamma: np.ndarray
+    k_drag: float  # ½ρ/1000, kW per (m² · (m/s)³)
+    f_db_kn: np.ndarray  # drawbar force · cos Θ, kN
+    mass_kg: float
+    cda_m2: float
+    crr: float
+    mass_sd: float
+    cda_sd: float
+    crr_sd: float
+
+
+def term_model(frames: pl.DataFrame, power: pl.DataFrame, cfg) -> TermModel:
+    """The coefficients from the frames, the power table (its ``ci_kpa``, ``soil``, ``gamma``) and
+    the mission config, exactly as :func:`mobility.physics.compute_power` forms the terms."""
+    from mobility.physics import _air_density, _drawbar_force_n
+    from mobility.resistance import motion_resistance_kn
+
+    veh = cfg.vehicle
+    ci = _f64(power, "ci_kpa", float(cfg.ci_kpa))
+    coarse = (power.get_column("soil") == "coarse").fill_null(False).to_numpy() if "soil" in power.columns \
+        else np.full(power.height, cfg.soil == "coarse")
+    radius = _f64(frames, "turn_radius_m", np.inf)
+    grade = _f64(frames, "grade")
+    r, _ = motion_resistance_kn(veh, ci, radius, cfg.motion_resistance, coarse, grade)
+    dm = veh.mass_kg * MASS_STEP
+    r2, _ = motion_resistance_kn(replace(veh, mass_kg=veh.mass_kg + dm), ci, radius, cfg.motion_resistance,
+                                 coarse, grade)
+    dr_dm = (np.asarray(r2, float) - np.asarray(r, float)) / dm
+    crr = veh.crr or 0.0
+    dr_dcrr = np.asarray(r, float) / crr if cfg.motion_resistance == "crr" and crr > 0 else np.zeros(power.height)
+    gamma = _f64(power, "gamma", 0.0)
+    f_db = _drawbar_force_n(frames, cfg) * math.cos(math.radians(cfg.drawbar_angle_deg)) / 1000.0
+    return TermModel(np.asarray(r, float), dr_dm, dr_dcrr, np.nan_to_num(gamma), 0.5 * _air_density(cfg.atmosphere) / 1000.0,
+                     f_db, veh.mass_kg, veh.cda_m2, crr, veh.mass_kg_sd, veh.cda_m2_sd,
+                     veh.crr_sd if cfg.motion_resistance == "crr" else 0.0)
+
+
+def power_sigma(frames: pl.DataFrame, power: pl.DataFrame, cfg) -> dict[str, np.ndarray]:
+    """Per-second σ (kW) of each term and of P_mobility, linearised (module docstring). NaN where
+    the frames carry no kinematic variance (``kinematics = "thesis"``) or the power is null."""
+    tm = term_model(frames, power, cfg)
+    v = _f64(frames, "speed_mps")
+    a = _f64(frames, "accel_mps2")
+    dhdt = _f64(frames, "dhdt_mps")
+    sv, sa = _f64(frames, "speed_sd_mps"), _f64(frames, "accel_sd_mps2")
+    rho = np.nan_to_num(_f64(frames, "speed_accel_corr"), nan=0.0)
+    sdh = _f64(frames, "dhdt_sd_mps")
+    cva = rho * sv * sa
+    m = tm.mass_kg
+    K = m * (1.0 + tm.gamma) / 1000.0
+    mg = m * G_MPS2 / 1000.0
+    kd = tm.k_drag
+    # gradients
+    dv_mr, dv_in, dv_dr, dv_db = tm.r_kn, K * a, 3.0 * kd * tm.cda_m2 * v * v, tm.f_db_kn
+    da_in = K * v
+    out = {}
+    pm = (v * tm.dr_dm * tm.mass_sd) ** 2 + (v * tm.dr_dcrr * tm.crr_sd) ** 2
+    out["p_mr_sigma_kw"] = np.sqrt(dv_mr ** 2 * sv ** 2 + pm)
+    out["p_grade_sigma_kw"] = np.sqrt((mg * sdh) ** 2 + (G_MPS2 / 1000.0 * dhdt * tm.mass_sd) ** 2)
+    p_in = K * a * v
+    out["p_inertia_sigma_kw"] = np.sqrt(np.clip(dv_in ** 2 * sv ** 2 + da_in ** 2 * sa ** 2 + 2 * dv_in * da_in * cva,
+                                                0.0, None) + (p_in / m * tm.mass_sd) ** 2)
+    out["p_drag_sigma_kw"] = np.sqrt((dv_dr * sv) ** 2 + (kd * v ** 3 * tm.cda_sd) ** 2)
+    out["p_drawbar_sigma_kw"] = np.abs(dv_db) * sv
+    gv = dv_mr + dv_in + dv_dr + dv_db
+    dP_dm = v * tm.dr_dm + G_MPS2 / 1000.0 * dhdt + p_in / m
+    var = (gv ** 2 * sv ** 2 + da_in ** 2 * sa ** 2 + 2 * gv * da_in * cva + (mg * sdh) ** 2
+           + (dP_dm * tm.mass_sd) ** 2 + (v * tm.dr_dcrr * tm.crr_sd) ** 2 + (kd * v ** 3 * tm.cda_sd) ** 2)
+    out["p_mobility_sigma_kw"] = np.sqrt(np.clip(var, 0.0, None))
+    p_mob = _f64(power, "p_mobility_kw")
+    for k_ in out:
+        out[k_] = np.where(np.isfinite(p_mob), out[k_], np.nan)
+    return out
+
+
+def add_power_sigma(frames: pl.DataFrame, power: pl.DataFrame, cfg) -> pl.DataFrame:
+    """``power`` with the ``*_sigma_kw`` columns appended."""
+    if power.height == 0 or "speed_sd_mps" not in frames.columns:
+        return power.with_columns([pl.lit(None, dtype=pl.Float64).alias(c) for c in SIGMA_COLUMNS])
+    s = power_sigma(frames, power, cfg)
+    return power.with_columns([pl.Series(c, s[c], dtype=pl.Float64, nan_to_null=True) for c in SIGMA_COLUMNS])
+
+
+# ----------------------------------------------------------------------------- mission totals
+
+def power_draws(frames: pl.DataFrame, power: pl.DataFrame, cfg, info: dict, n_draws: int,
+                seed: int = DRAW_SEED) -> np.ndarray | None:
+    """``n_draws`` joint draws (n_draws, rows) of P_mobility (kW) over the mission: kinematic
+    posterior draws (regenerated from the frames and ``info``'s hyper-parameters) and one
+    parameter draw (mass, Crr, C_DA ~ N(value, sd), > 0) per mission draw. None when the frames
+    used no smoother (no hyper-parameters in ``info``) or ``n_draws`` is 0."""
+    from mobility import kinematics as K
+
+    p = K.params_from_info(info)
+    if p is None or n_draws <= 0 or frames.height == 0:
+        return None
+    inp = K.inputs_from_frames(frames, float(info.get("gps_lag_s", 0.0)))
+    D = K.kinematic_draws(inp, p, n_draws, seed)
+    tm = term_model(frames, power, cfg)
+    rng = np.random.default_rng([seed, 1])
+    dm = np.clip(rng.normal(0.0, tm.mass_sd, n_draws), -0.5 * tm.mass_kg, None)[:, None]
+    dc = np.clip(rng.normal(0.0, tm.crr_sd, n_draws), -tm.crr, None)[:, None]
+    cda = np.clip(tm.cda_m2 + rng.normal(0.0, tm.cda_sd, n_draws), 0.0, None)[:, None]
+    v, a, dh = D["speed_mps"], D["accel_mps2"], D["dhdt_mps"]
+    m = tm.mass_kg + dm
+    r = tm.r_kn[None] + tm.dr_dm[None] * dm + tm.dr_dcrr[None] * dc
+    return (r * v + m * G_MPS2 / 1000.0 * dh + m * (1.0 + tm.gamma[None]) / 1000.0 * a * v
+            + tm.k_drag * cda * v ** 3 + tm.f_db_kn[None] * v)
+
+
+@dataclass
+class MissionUncertainty:
+    draws: np.ndarray | None  # (n_draws, rows of frames)
+    row_of_utc: dict
+
+    def _select(self, power, frames, moving_only: bool):
+        from mobility.duty import _selected
+
+        sel = _selected(power, frames, "p_mobility_kw", moving_only=moving_only)
+        idx = np.array([self.row_of_utc[u] for u in sel["utc"].to_list()], dtype=np.int64)
+        return idx, sel["w_s"].to_numpy()
+
+    def summary_columns(self, power, frames) -> dict[str, float | None]:
+        """σ of the mission totals over the draws (same seconds and weights as mission_summary)."""
+        out = {c: None for c in SUMMARY_SIGMA_COLUMNS}
+        if self.draws is None:
+            out["uncertainty_draws"] = 0
+            return out
+        P = self.draws
+        out["uncertainty_draws"] = int(P.shape[0])
+        ia, wa = self._select(power, frames, moving_only=False)
+        pa = np.nan_to_num(P[:, ia], nan=0.0)
+        out["positive_energy_sigma_kwh"] = float(np.std((np.clip(pa, 0, None) * wa).sum(1) / 3600.0, ddof=1))
+        out["negative_energy_sigma_kwh"] = float(np.std((np.clip(pa, None, 0) * wa).sum(1) / 3600.0, ddof=1))
+        im, wm = self._select(power, frames, moving_only=True)
+        if im.size:
+            pm = np.nan_to_num(P[:, im], nan=0.0)
+            pos = pm > 0
+            wpos = (pos * wm).sum(1)
+            avg = np.where(wpos > 0, (pm * pos * wm).sum(1) / np.where(wpos > 0, wpos, 1.0), np.nan)
+            share = wpos / wm.sum()
+            out["avg_positive_power_sigma_kw"] = float(np.nanstd(avg, ddof=1))
+            out["share_positive_sigma"] = float(np.std(share, ddof=1))
+        return out
+
+    def duty_columns(self, duty: pl.DataFrame, power, frames) -> pl.DataFrame:
+        """``duty`` (a duty_cycle table) with share_sigma and the 95 % interval share_lo/share_hi."""
+        if self.draws is None or duty.height == 0:
+            return duty.with_columns([pl.lit(None, dtype=pl.Float64).alias(c) for c in DUTY_SIGMA_COLUMNS])
+        im, wm = self._select(power, frames, moving_only=True)
+        edges = np.concatenate([duty["bin_lo_kw"].to_numpy(), duty["bin_hi_kw"].to_numpy()[-1:]])
+        nb = len(edges) - 1
+        if im.size == 0:
+            sig = np.full(nb, np.nan)
+        else:
+            P = self.draws[:, im]
+            idx = np.searchsorted(edges, P, side="right") - 1
+            inside = (idx >= 0) & (idx < nb) & np.isfinite(P)
+            S = P.shape[0]
+            flat = (np.arange(S)[:, None] * nb + np.clip(idx, 0, nb - 1))[inside]
+            w = np.broadcast_to(wm, P.shape)[inside]
+            shares = np.bincount(flat, weights=w, minlength=S * nb).reshape(S, nb) / wm.sum()
+            sig = shares.std(0, ddof=1)
+        share = duty["share"].to_numpy()
+        return duty.with_columns(pl.Series("share_sigma", sig), pl.Series("share_lo", np.clip(share - 1.96 * sig, 0, 1)),
+                                 pl.Series("share_hi", np.clip(share + 1.96 * sig, 0, 1)))
+
+
+def mission_uncertainty(frames: pl.DataFrame, power: pl.DataFrame, cfg, info: dict | None,
+                        alignment=None) -> MissionUncertainty:
+    """The draws for a mission's totals (``cfg.uncertainty_draws`` of them); the GPS lag from
+    ``alignment`` (else ``info``)."""
+    n = int(getattr(cfg, "uncertainty_draws", 0) or 0)
+    info = dict(info or {})
+    if alignment is not None:
+        info["gps_lag_s"] = alignment.gps_lag_s
+    draws = power_draws(frames, power, cfg, info, n) if frames.height else None
+    utc = frames["utc"].to_list() if frames.height else []
+    return MissionUncertainty(draws, {u: i for i, u in enumerate(utc)})

@@ -1,0 +1,237 @@
+"""The kinematics smoother (issue 16, mobility.kinematics) against independent references:
+
+* the banded solve against a textbook Kalman filter + Rauch-Tung-Striebel smoother written here
+  (sequential, covariance form; Särkkä 2013, Bayesian Filtering and Smoothing, Alg. 4.1 and 8.2):
+  means, marginal covariances and the log-likelihood (prediction-error decomposition);
+* the Singer discretisation against a numerical matrix exponential (Van Loan 1978);
+* closed-form motion: constant acceleration, a lagged receiver, a circle at constant speed, a
+  constant grade with a drifting height, a parked vehicle with a wandering height;
+* comma2k19's post-processed pose (ground truth) against today's figures (tests/test_frames_comma2k19.py:
+  speed RMSE 0.042 m/s, acceleration RMSE 0.085 m/s² with the thesis' filters).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from mobility import kinematics as K
+from mobility.config import parse_mission
+from mobility.frames import build_frames
+
+# ----------------------------------------------------------------------------- the banded solver
+
+def kalman_rts(F, Q, m0, P0, ys, H, R):
+    """Textbook Kalman filter + RTS smoother for x_{k+1} = F x_k + w, y_k = H x_k + e (one scalar
+    measurement per step, NaN = none). Returns smoothed means, covariances and log p(y)."""
+    n, d = len(ys), len(m0)
+    mf, Pf, mp, Pp = np.zeros((n, d)), np.zeros((n, d, d)), np.zeros((n, d)), np.zeros((n, d, d))
+    m, P, ll = m0.copy(), P0.copy(), 0.0
+    for k in range(n):
+        if k:
+            m, P = F @ m, F @ P @ F.T + Q
+        mp[k], Pp[k] = m, P
+        if np.isfinite(ys[k]):
+            S = H @ P @ H + R[k]
+            Kg = P @ H / S
+            r = ys[k] - H @ m
+            ll += -0.5 * (math.log(2 * math.pi * S) + r * r / S)
+            m = m + Kg * r
+            P = P - np.outer(Kg, Kg) * S
+        mf[k], Pf[k] = m, P
+    ms, Ps = mf.copy(), Pf.copy()
+    for k in range(n - 2, -1, -1):
+        G = Pf[k] @ F.T @ np.linalg.inv(Pp[k + 1])
+        ms[k] = mf[k] + G @ (ms[k + 1] - mp[k + 1])
+        Ps[k] = Pf[k] + G @ (Ps[k + 1] - Pp[k + 1]) @ G.T
+    return ms, Ps, ll
+
+
+def test_banded_smoother_equals_kalman_rts():
+    """Means, marginal covariances (block Takahashi by parallel scan) and the marginal likelihood
+    of the banded solve equal the sequential Kalman + RTS to 1e-8 (relative), with gaps."""
+    rng = np.random.default_rng(3)
+    n = 257  # not a power of two: the scan's ragged last passes
+    F, Q = K.singer_model(0.5, 3.0)
+    x = np.zeros((n, 2))
+    for k in range(1, n):
+        x[k] = F @ x[k - 1] + rng.multivariate_normal([0, 0], Q)
+    R = rng.uniform(0.01, 0.09, n)
+    y = x[:, 0] + rng.normal(0, np.sqrt(R))
+    y[rng.uniform(size=n) < 0.2] = np.nan  # missing epochs
+    m0, P0 = np.array([0.0, 0.0]), np.diag([4.0, 1.0])
+    ms, Ps, ll = kalman_rts(F, Q, m0, P0, y, np.array([1.0, 0.0]), R)
+    ok = np.isfinite(y)
+    node = np.flatnonzero(ok)
+    post = K.chain_posterior(np.broadcast_to(F, (n - 1, 2, 2)).copy(), np.broadcast_to(Q, (n - 1, 2, 2)).copy(),
+                             np.ones(n - 1, bool), np.tile(m0, (n, 1)), np.tile(P0, (n, 1, 1)),
+                             node, np.tile([1.0, 0.0], (len(node), 1)), y[ok], R[ok])
+    assert np.allclose(post.mean, ms, rtol=1e-8, atol=1e-10)
+    assert np.allclose(post.cov, Ps, rtol=1e-8, atol=1e-12)
+    assert post.loglik == pytest.approx(ll, rel=1e-9)
+
+
+def test_independent_chains_do_not_couple():
+    """A broken link (new segment) makes two independent smoothers: same as solving each alone."""
+    F, Q = K.singer_model(0.3, 2.0)
+    rng = np.random.default_rng(5)
+    y = np.cumsum(rng.normal(0, 0.2, 40))
+    R = np.full(40, 0.04)
+    link = np.ones(39, bool)
+    link[19] = False
+    args = (np.broadcast_to(F, (39, 2, 2)).copy(), np.broadcast_to(Q, (39, 2, 2)).copy())
+    m0, P0 = np.zeros((40, 2)), np.tile(np.diag([9.0, 1.0]), (40, 1, 1))
+    both = K.chain_posterior(*args, link, m0, P0, np.arange(40), np.tile([1.0, 0.0], (40, 1)), y, R)
+    first = K.chain_posterior(args[0][:19], args[1][:19], np.ones(19, bool), m0[:20], P0[:20], np.arange(20),
+                              np.tile([1.0, 0.0], (20, 1)), y[:20], R[:20])
+    assert np.allclose(both.mean[:20], first.mean) and np.allclose(both.cov[:20], first.cov)
+
+
+def test_draws_have_the_posterior_covariance():
+    F, Q = K.singer_model(0.4, 4.0)
+    n = 60
+    post = K.chain_posterior(np.broadcast_to(F, (n - 1, 2, 2)).copy(), np.broadcast_to(Q, (n - 1, 2, 2)).copy(),
+                             np.ones(n - 1, bool), np.zeros((n, 2)), np.tile(np.diag([4.0, 1.0]), (n, 1, 1)),
+                             np.arange(n), np.tile([1.0, 0.0], (n, 1)), np.sin(np.arange(n) / 7.0), np.full(n, 0.01))
+    d = post.draws(4000, np.random.default_rng(0))
+    assert np.abs(d.mean(0) - post.mean).max() < 4 * np.sqrt(post.cov[:, 1, 1].max() / 4000)
+    emp = np.var(d[:, :, 1], axis=0)
+    assert np.allclose(emp, post.cov[:, 1, 1], rtol=0.1)
+
+
+@pytest.mark.parametrize("sigma_a,tau", [(0.4, 4.0), (0.3, 0.5), (1.0, 60.0)])
+def test_singer_closed_form_equals_van_loan(sigma_a, tau):
+    A = np.array([[0.0, 1.0], [0.0, -1.0 / tau]])
+    L = np.array([[0.0], [math.sqrt(2.0 * sigma_a ** 2 / tau)]])
+    M = np.zeros((4, 4))
+    M[:2, :2], M[:2, 2:], M[2:, 2:] = -A, L @ L.T, A.T
+    E = expm(M)
+    F, Q = K.singer_model(sigma_a, tau)
+    assert np.allclose(F, E[2:, 2:].T, atol=1e-14)
+    assert np.allclose(Q, E[2:, 2:].T @ E[:2, 2:], rtol=1e-10, atol=1e-14)
+
+
+# ----------------------------------------------------------------------------- closed-form motion
+
+def _inputs(t, v_meas, h=None, lag=0.0, seg=None, hdop=None):
+    n = len(t)
+    return K.make_inputs(t, np.zeros(n, int) if seg is None else seg, np.ones(n, bool), v_meas,
+                         np.full(n, np.nan), np.full(n, np.nan) if h is None else h,
+                         np.ones(n) if hdop is None else hdop, lag)
+
+
+def test_constant_acceleration_recovered():
+    """v = 2 + 0.1 t for 150 s, SOG with 0.05 m/s noise: a within 0.01 m/s² RMS (central
+    differences of the same SOG: ≈ 0.035 m/s² of noise alone), speed error below the noise."""
+    rng = np.random.default_rng(1)
+    t = np.arange(150.0)
+    v = 2.0 + 0.1 * t
+    k = K.smooth_kinematics(_inputs(t, v + rng.normal(0, 0.05, t.size)), K.PROFILES["dgps"])
+    inner = slice(3, -3)
+    assert k.params["fitted"]
+    assert np.sqrt(np.mean((k.accel_mps2[inner] - 0.1) ** 2)) < 0.01
+    assert np.sqrt(np.mean((k.speed_mps - v) ** 2)) < 0.05
+
+
+def test_lagged_receiver_speed_is_put_back_in_time():
+    """A receiver whose SOG lags the motion by 1.5 s (thesis Sec. 4.3.9): with gps_lag_s = 1.5 the
+    smoothed speed at t is the true speed at t (an accelerating sine), within 2 cm/s RMS."""
+    t = np.arange(200.0)
+    v = lambda tt: 8.0 + 2.0 * np.sin(2 * np.pi * tt / 40.0)  # noqa: E731
+    k = K.smooth_kinematics(_inputs(t, v(t - 1.5), lag=1.5), K.PROFILES["rtk"])
+    ok = np.isfinite(k.speed_mps)
+    assert ok.sum() >= 197  # the last 1.5 s have no measurement yet (as the thesis' shift)
+    assert np.sqrt(np.mean((k.speed_mps[ok] - v(t[ok])) ** 2)) < 0.02
+    a_true = 2.0 * 2 * np.pi / 40.0 * np.cos(2 * np.pi * t / 40.0)
+    assert np.sqrt(np.mean((k.accel_mps2[ok][5:-5] - a_true[ok][5:-5]) ** 2)) < 0.02
+
+
+def test_constant_grade_with_drifting_height():
+    """10 m/s up a 5 % grade (dh/dt = 0.5 m/s) for 10 min; the receiver's height has 0.3 m white
+    noise and a random-walk drift of 0.05 m²/s (metres over minutes): the smoother's dh/dt
+    is within 0.03 m/s RMS of 0.5 and its grade within 0.3 %, where the thesis' 5-s mean + central
+    difference gives about 0.1 m/s of noise."""
+    rng = np.random.default_rng(7)
+    t = np.arange(600.0)
+    drift = np.cumsum(rng.normal(0, math.sqrt(0.05), t.size))
+    h = 100.0 + 0.5 * t + drift + rng.normal(0, 0.3, t.size)
+    k = K.smooth_kinematics(_inputs(t, 10.0 + rng.normal(0, 0.05, t.size), h=h), K.PROFILES["dgps"])
+    assert np.sqrt(np.mean((k.dhdt_mps - 0.5) ** 2)) < 0.03
+    assert np.sqrt(np.mean((k.grade - 0.05) ** 2)) < 0.003
+    # the thesis: 5-s running mean then central difference
+    hf = np.convolve(h, np.ones(5) / 5, mode="same")
+    thesis = np.gradient(hf)[5:-5]
+    assert np.sqrt(np.mean((thesis - 0.5) ** 2)) > 0.05
+
+
+def test_parked_vehicle_gets_no_climb_from_a_wandering_height():
+    """Parked (SOG 0) for 10 minutes while the height wanders by metres: dh/dt stays 0 (issue 12's
+    case: a parked receiver must not make grade power)."""
+    rng = np.random.default_rng(2)
+    t = np.arange(600.0)
+    h = 50.0 + np.cumsum(rng.normal(0, 0.3, t.size)) + rng.normal(0, 0.5, t.size)
+    k = K.smooth_kinematics(_inputs(t, np.zeros(t.size), h=h), K.PROFILES["autonomous"])
+    assert np.ptp(h) > 3.0
+    assert np.nanmax(np.abs(k.dhdt_mps)) < 1e-3
+    assert np.nanmax(np.abs(k.speed_mps)) < 0.01
+
+
+def _geo_circle(t, radius_m, speed):
+    lat0, lon0 = 35.95, -83.94
+    th = speed * t / radius_m
+    x, y = radius_m * np.sin(th), radius_m * (1 - np.cos(th))
+    lat = lat0 + y / 111_320.0
+    lon = lon0 + x / (111_320.0 * math.cos(math.radians(lat0)))
+    return lat, lon, (np.degrees(np.pi / 2 - th)) % 360
+
+
+def test_circle_at_constant_speed_through_the_frames():
+    """5 m/s on a 30 m circle, SOG with 0.05 m/s noise, through build_frames: speed 5 ± 0.03 RMS,
+    tangential acceleration 0 ± 0.03 RMS, and the standard deviations are reported."""
+    import polars as pl
+
+    rng = np.random.default_rng(4)
+    t = np.arange(300.0)
+    lat, lon, crs = _geo_circle(t, 30.0, 5.0)
+    n = t.size
+    fixes = pl.DataFrame({
+        "utc": pl.from_epoch(pl.Series((1.3e9 + t) * 1e6).cast(pl.Int64), time_unit="us"),
+        "lat_deg": lat, "lon_deg": lon, "alt_msl_m": np.full(n, 200.0), "geoid_sep_m": None, "alt_hae_m": None,
+        "speed_mps": 5.0 + rng.normal(0, 0.05, n), "course_deg": crs,
+        "fix_quality": pl.Series([2] * n, dtype=pl.Int16), "num_sats": pl.Series([9] * n, dtype=pl.Int16),
+        "hdop": np.full(n, 1.0), "pdop": None, "vdop": None, "source_file": "c", "line_no": pl.Series(range(n))})
+    f = build_frames(fixes, parse_mission({"vehicle": "equinox-2005", "gps_lag_s": 0.0})).frames
+    v, a = f["speed_mps"].to_numpy().astype(float), f["accel_mps2"].to_numpy().astype(float)
+    assert np.sqrt(np.nanmean((v - 5.0) ** 2)) < 0.03
+    assert np.sqrt(np.nanmean(a[3:-3] ** 2)) < 0.03
+    assert f["dhdt_mps"].abs().max() < 1e-3
+    assert f["speed_sd_mps"].null_count() == 0 and (f["accel_sd_mps2"] > 0).all()
+
+
+def test_thesis_option_keeps_the_thesis_filters():
+    """kinematics = "thesis": the central differences and the 5-s height filter, no variances."""
+    import polars as pl
+
+    t = np.arange(60.0)
+    lat, lon, crs = _geo_circle(t, 1e6, 4.0)
+    n = t.size
+    fixes = pl.DataFrame({
+        "utc": pl.from_epoch(pl.Series((1.3e9 + t) * 1e6).cast(pl.Int64), time_unit="us"),
+        "lat_deg": lat, "lon_deg": lon, "alt_msl_m": 100.0 + 0.1 * t, "geoid_sep_m": None, "alt_hae_m": None,
+        "speed_mps": 4.0 + 0.2 * t, "course_deg": crs, "fix_quality": pl.Series([1] * n, dtype=pl.Int16),
+        "num_sats": pl.Series([9] * n, dtype=pl.Int16), "hdop": np.full(n, 1.0), "pdop": None, "vdop": None,
+        "source_file": "c", "line_no": pl.Series(range(n))})
+    f = build_frames(fixes, parse_mission({"vehicle": "equinox-2005", "gps_lag_s": 0.0,
+                                           "kinematics": "thesis"})).frames
+    a = f["accel_mps2"].to_numpy().astype(float)
+    assert np.allclose(a[1:-1], 0.2, atol=1e-12) and np.isnan(a[0])  # Eq. 11, NaN at the ends
+    assert f["speed_sd_mps"].null_count() == f.height
+
+
+def test_receiver_profile_by_fix_quality():
+    assert K.profile_for(np.array([4, 4, 5])).name == "rtk"
+    assert K.profile_for(np.array([2, 2, 1])).name == "dgps"
+    assert K.profile_for(None).name == "autonomous"
+    assert K.profile_for(np.array([1]), "rtk").name == "rtk"
