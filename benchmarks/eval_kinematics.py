@@ -55,7 +55,7 @@ def run(path: Path, kinematics: str):
     fr = pipeline.stage_frames(gps, cfg, can if can.frames else None)
     t2 = time.process_time()
     power = pipeline.stage_power(fr.frames, cfg, pipeline.load_terrain_for(mission))
-    aggs = pipeline.stage_aggregates(fr.frames, power, cfg, fr.info)
+    aggs = pipeline.stage_aggregates(fr.frames, power, cfg, fr.alignment, fr.info)
     t3 = time.process_time()
     return fr.frames, power, aggs, {"read_s": t1 - t0, "frames_s": t2 - t1, "power_aggs_s": t3 - t2}
 
@@ -75,6 +75,18 @@ def metrics(power: pl.DataFrame, truth: pl.DataFrame, summary: pl.DataFrame) -> 
         out["coverage"] = float(np.mean(np.abs(e[ok]) <= 1.96 * s[ok]))
     else:
         out["coverage"] = float("nan")
+    # the same against the true power averaged over each second [t − 0.5, t + 0.5) (as CAN-measured
+    # power is, thesis Appendix B): what a per-second value stands for in energy sums and duty cycles
+    b1 = j["p_mobility_mean_kw"].clip(0, None).mean()
+    out["err_1s"] = abs(a - b1) / b1
+    d1 = (j["p_mobility_kw"] - j["p_mobility_mean_kw"]).to_numpy()
+    out["rmse_1s"] = float(np.sqrt(np.nanmean(d1 * d1)))
+    if np.isfinite(out["coverage"]):
+        s = j["p_mobility_sigma_kw"].fill_null(np.nan).to_numpy()
+        ok = np.isfinite(d1) & np.isfinite(s)
+        out["coverage_1s"] = float(np.mean(np.abs(d1[ok]) <= 1.96 * s[ok]))
+    else:
+        out["coverage_1s"] = float("nan")
     # positive energy of the whole mission (valid seconds, as the summary) against the truth
     e_true = float(truth.join(power.select("utc"), on="utc")["p_mobility_kw"].clip(0, None).sum() / 3600.0)
     out["e_pos"] = float(summary["positive_energy_kwh"][0])
@@ -137,10 +149,23 @@ def main(argv=None) -> int:
             print(f"| {label} | {kin} | {s['err'].max() * 100:.1f} % | {s['err'].mean() * 100:.1f} % | "
                   f"{s['p_mobility_kw'].mean():.2f} | {s['p_grade_kw'].mean():.2f} | {s['p_inertia_kw'].mean():.2f} "
                   f"({s['inertia_floor'].mean():.2f}) | {cov_s} | {zs} |")
+    print("\n## Against the true power averaged over each second (as CAN measures it)\n")
+    print("| receiver | kinematics | err max | err mean | RMSE P_mobility kW | 95 % band coverage min / mean |")
+    print("|---|---|---:|---:|---:|---:|")
+    for g, label in GROUPS.items():
+        for kin in ("thesis", "smoother"):
+            s = df.filter((pl.col("group") == g) & (pl.col("kinematics") == kin))
+            if s.height == 0:
+                continue
+            cov = s["coverage_1s"].to_numpy()
+            cov_s = "-" if np.isnan(cov).all() else f"{np.nanmin(cov) * 100:.1f} / {np.nanmean(cov) * 100:.1f} %"
+            print(f"| {label} | {kin} | {s['err_1s'].max() * 100:.1f} % | {s['err_1s'].mean() * 100:.1f} % | "
+                  f"{s['rmse_1s'].mean():.2f} | {cov_s} |")
     print("\n## Per mission\n")
     print(df.select("seed", "vehicle", "mission", "kinematics", (pl.col("err") * 100).round(1).alias("err_%"),
                     pl.col("p_mobility_kw").round(2), pl.col("p_grade_kw").round(2), pl.col("p_inertia_kw").round(2),
                     pl.col("inertia_floor").round(2), (pl.col("coverage") * 100).round(1).alias("cov_%"),
+                    (pl.col("err_1s") * 100).round(1).alias("err1s_%"), (pl.col("coverage_1s") * 100).round(1).alias("cov1s_%"),
                     pl.col("e_pos").round(3), pl.col("e_pos_sigma").round(3), pl.col("e_pos_true").round(3),
                     pl.col("frames_s").round(2), pl.col("power_aggs_s").round(2)))
     cpu = df.group_by("kinematics").agg(pl.col("frames_s").sum(), pl.col("power_aggs_s").sum())

@@ -692,7 +692,7 @@ def speed_spikes(accel: np.ndarray, seg: np.ndarray, amax: float) -> np.ndarray:
 
 
 def smoothed_kinematics(g: SecondGrid, speeds: GpsSpeeds, speed_source: np.ndarray, alt_m: np.ndarray,
-                        lag_s: float, spikes: np.ndarray, epochs: pl.DataFrame, cfg: MissionConfig):
+                        alignment: Alignment, spikes: np.ndarray, epochs: pl.DataFrame, cfg: MissionConfig):
     """Speed, acceleration, dh/dt, grade and their variances from :mod:`mobility.kinematics` (the
     mission.toml ``kinematics = "smoother"`` default): SOG (lag-corrected inside the smoother),
     the speed from positions where SOG is missing, the height; the speed spikes' SOG is left out.
@@ -701,10 +701,11 @@ def smoothed_kinematics(g: SecondGrid, speeds: GpsSpeeds, speed_source: np.ndarr
 
     src = np.asarray(speed_source, dtype=object)
     inp = K.make_inputs(g.t_s, g.seg, g.has_fix, np.where(src == "sog", speeds.speed_mps, np.nan),
-                        np.where(src == "positions", speeds.speed_mps, np.nan), alt_m, g.arr("hdop"), lag_s,
-                        exclude=spikes)
+                        np.where(src == "positions", speeds.speed_mps, np.nan), alt_m, g.arr("hdop"),
+                        alignment.gps_lag_s, exclude=spikes)
     fq = epochs["fix_quality"].cast(pl.Float64).fill_null(np.nan).to_numpy() if "fix_quality" in epochs.columns else None
-    return K.smooth_kinematics(inp, K.profile_for(fq, cfg.receiver))
+    lag_sd = max(K.LAG_SD_FLOOR_S, float(alignment.gps_lag_stderr_s or 0.0))
+    return K.smooth_kinematics(inp, K.profile_for(fq, cfg.receiver), lag_sd_s=lag_sd)
 
 
 def kin_info(kin) -> dict:
@@ -759,7 +760,7 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
                               lag_s=alignment.gps_lag_s, elevation_filter_s=cfg.elevation_filter_s)
     smooth = None
     if cfg.kinematics == "smoother":  # issue 16: speed, acceleration, dh/dt and grade from the smoother
-        smooth = smoothed_kinematics(g, speeds, speed_source, H, alignment.gps_lag_s,
+        smooth = smoothed_kinematics(g, speeds, speed_source, H, alignment,
                                      speed_spikes(thesis.accel_mps2, g.seg, cfg.vehicle.max_accel_mps2), f, cfg)
         kin = Kinematics(smooth.speed_mps, smooth.accel_mps2, thesis.alt_filtered_m, smooth.dhdt_mps)
     trk = track(g, kin, speeds.speed_mps, epsg)

@@ -59,6 +59,9 @@ POS_SPEED_FACTOR = 6.0  # speed from positions: noise = this × the SOG noise (p
 PRIOR_SD = (15.0, 3.0)  # speed channel prior at a segment's first node: v (m/s), a (m/s²)
 PRIOR_SD_H = (100.0, 0.3)  # height channel prior: H (m, about the first fix), θ (grade)
 GRADE_MIN_STEP_M = 0.02  # Δs floor for the grade random walk (keeps Q invertible at rest)
+LAG_SD_FLOOR_S = 0.25  # the GPS lag is known to a quarter second at best: its estimates against
+# the proving ground's truth miss by 0.2-0.3 s (tests/test_simulate_recovery.py) whatever their own
+# standard error says, and a number in mission.toml is no better (thesis Table 25: 0-2 s)
 FIT_MAX_NODES = 8000  # hyper-parameters are fitted on at most this many seconds (whole segments)
 
 
@@ -498,6 +501,21 @@ def profile_for(fix_quality: np.ndarray | None, name: str | None = None) -> Rece
     return PROFILES["autonomous"]
 
 
+def _segment_gradient(x: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """d/dt of a 1 Hz series within segments: central difference, one-sided at the ends."""
+    n = len(x)
+    out = np.zeros(n)
+    if n < 2:
+        return out
+    same = (seg[1:] == seg[:-1]) & (seg[1:] >= 0)
+    d = np.where(same, np.diff(x), np.nan)  # x[k+1] - x[k]
+    fwd = np.concatenate([d, [np.nan]])
+    bwd = np.concatenate([[np.nan], d])
+    both = np.isfinite(fwd) & np.isfinite(bwd)
+    out = np.where(both, 0.5 * (fwd + bwd), np.where(np.isfinite(fwd), fwd, np.where(np.isfinite(bwd), bwd, 0.0)))
+    return np.nan_to_num(out)
+
+
 def _rows_with_speed(inp: _Inputs, p: dict) -> np.ndarray:
     """Rows that get a speed: a fix, in a segment, inside the span its measurements cover."""
     n = len(inp.t_s)
@@ -516,20 +534,26 @@ def _rows_with_speed(inp: _Inputs, p: dict) -> np.ndarray:
 
 
 def smooth_kinematics(inp: _Inputs, prior: ReceiverPrior, params: dict | None = None,
-                      fit: bool = True) -> Kinematics:
+                      fit: bool = True, lag_sd_s: float = 0.0) -> Kinematics:
     """Speed, acceleration, dh/dt and grade from the smoother on every row of ``inp`` (the frames'
     grid), NaN where a row has no fix or lies outside its segment's measurements. ``params``
     (from a previous run's ``Kinematics.params``) skips the fit and reproduces the same result."""
     n = len(inp.t_s)
-    p = dict(params) if params is not None else fit_params(inp, prior, fit)
+    p = dict(params) if params is not None else {**fit_params(inp, prior, fit), "lag_sd_s": float(lag_sd_s)}
     nan = np.full(n, np.nan)
     if n == 0 or not (inp.seg >= 0).any():
         return Kinematics(nan, nan, nan, nan, nan, nan, nan, nan, nan, p)
     sp = _speed_posterior(inp, p)
     v, a = sp.mean[:, 0], sp.mean[:, 1]
-    sv = np.sqrt(sp.cov[:, 0, 0])
-    sa = np.sqrt(sp.cov[:, 1, 1])
-    corr = sp.cov[:, 0, 1] / (sv * sa)
+    # the lag's own uncertainty σ_L: a speed read δL too early or late is off by a·δL (and the
+    # acceleration by the jerk·δL), added to the smoother's covariance (first order)
+    sl = float(p.get("lag_sd_s", 0.0))
+    jerk = _segment_gradient(a, inp.seg)
+    cvv = sp.cov[:, 0, 0] + (a * sl) ** 2
+    caa = sp.cov[:, 1, 1] + (jerk * sl) ** 2
+    cva = sp.cov[:, 0, 1] + a * jerk * sl * sl
+    sv, sa = np.sqrt(cvv), np.sqrt(caa)
+    corr = cva / (sv * sa)
     hp = _height_posterior(inp, p, v) if np.isfinite(inp.height).any() else None
     ok = _rows_with_speed(inp, p)
     vc = np.clip(v, 0.0, None)
@@ -559,8 +583,10 @@ def kinematic_draws(inp: _Inputs, params: dict, n_draws: int, seed: int = 0) -> 
     ok = _rows_with_speed(inp, params)
     sp = _speed_posterior(inp, params, want_cov=False)
     xs = sp.draws(n_draws, rng)
-    v = np.clip(xs[:, :, 0], 0.0, None)
-    a = xs[:, :, 1]
+    dl = rng.normal(0.0, float(params.get("lag_sd_s", 0.0)), n_draws)[:, None]  # one lag error per draw
+    a_m = sp.mean[:, 1]
+    v = np.clip(xs[:, :, 0] + a_m[None] * dl, 0.0, None)
+    a = xs[:, :, 1] + _segment_gradient(a_m, inp.seg)[None] * dl
     if np.isfinite(inp.height).any():
         hp = _height_posterior(inp, params, sp.mean[:, 0], want_cov=False)
         th = hp.draws(n_draws, rng)[:, :, 1]
