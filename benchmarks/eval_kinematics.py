@@ -93,6 +93,8 @@ def metrics(power: pl.DataFrame, truth: pl.DataFrame, summary: pl.DataFrame) -> 
     sig = summary["positive_energy_sigma_kwh"][0] if "positive_energy_sigma_kwh" in summary.columns else None
     out["e_pos_sigma"] = float("nan") if sig is None else float(sig)
     out["e_pos_true"] = e_true
+    out["e_pos_true_1s"] = float(truth.join(power.select("utc"), on="utc")["p_mobility_mean_kw"]
+                                 .clip(0, None).sum() / 3600.0)
     return out
 
 
@@ -150,8 +152,9 @@ def main(argv=None) -> int:
                   f"{s['p_mobility_kw'].mean():.2f} | {s['p_grade_kw'].mean():.2f} | {s['p_inertia_kw'].mean():.2f} "
                   f"({s['inertia_floor'].mean():.2f}) | {cov_s} | {zs} |")
     print("\n## Against the true power averaged over each second (as CAN measures it)\n")
-    print("| receiver | kinematics | err max | err mean | RMSE P_mobility kW | 95 % band coverage min / mean |")
-    print("|---|---|---:|---:|---:|---:|")
+    print("| receiver | kinematics | err max | err mean | RMSE P_mobility kW | 95 % band coverage min / mean | "
+          "E+ within 2σ |")
+    print("|---|---|---:|---:|---:|---:|---:|")
     for g, label in GROUPS.items():
         for kin in ("thesis", "smoother"):
             s = df.filter((pl.col("group") == g) & (pl.col("kinematics") == kin))
@@ -159,14 +162,16 @@ def main(argv=None) -> int:
                 continue
             cov = s["coverage_1s"].to_numpy()
             cov_s = "-" if np.isnan(cov).all() else f"{np.nanmin(cov) * 100:.1f} / {np.nanmean(cov) * 100:.1f} %"
+            z = np.abs(s["e_pos"] - s["e_pos_true_1s"]).to_numpy() / s["e_pos_sigma"].to_numpy()
+            zs = "-" if np.isnan(z).all() else f"{np.mean(z <= 2) * 100:.0f} %"
             print(f"| {label} | {kin} | {s['err_1s'].max() * 100:.1f} % | {s['err_1s'].mean() * 100:.1f} % | "
-                  f"{s['rmse_1s'].mean():.2f} | {cov_s} |")
+                  f"{s['rmse_1s'].mean():.2f} | {cov_s} | {zs} |")
     print("\n## Per mission\n")
     print(df.select("seed", "vehicle", "mission", "kinematics", (pl.col("err") * 100).round(1).alias("err_%"),
                     pl.col("p_mobility_kw").round(2), pl.col("p_grade_kw").round(2), pl.col("p_inertia_kw").round(2),
                     pl.col("inertia_floor").round(2), (pl.col("coverage") * 100).round(1).alias("cov_%"),
                     (pl.col("err_1s") * 100).round(1).alias("err1s_%"), (pl.col("coverage_1s") * 100).round(1).alias("cov1s_%"),
-                    pl.col("e_pos").round(3), pl.col("e_pos_sigma").round(3), pl.col("e_pos_true").round(3),
+                    pl.col("e_pos").round(3), pl.col("e_pos_sigma").round(3), pl.col("e_pos_true").round(3), pl.col("e_pos_true_1s").round(3),
                     pl.col("frames_s").round(2), pl.col("power_aggs_s").round(2)))
     cpu = df.group_by("kinematics").agg(pl.col("frames_s").sum(), pl.col("power_aggs_s").sum())
     print("\nCPU seconds over all missions:", cpu.to_dicts())

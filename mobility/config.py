@@ -3,7 +3,9 @@
 Defaults (used where the key is absent) are the field defaults of ``MissionConfig`` and
 ``Atmosphere``, written once there (``MISSION_DEFAULTS`` / ``ATMOSPHERE_DEFAULTS`` read them); they
 follow the thesis: GPS lag (Sec. 4.3.9), elevation filter, cone index of a paved road (600 psi), VTI
-fine-grained motion resistance, HDOP limit, no drawbar, standard atmosphere.
+fine-grained motion resistance, HDOP limit, no drawbar, standard atmosphere; except the kinematics:
+``kinematics = "smoother"`` (issue 16, ``mobility.kinematics``) by default, ``"thesis"`` for the
+thesis' filters.
 """
 from __future__ import annotations
 

@@ -17,8 +17,10 @@ into the ``frames_1hz`` table (mobility.schemas.FRAMES_1HZ, plus extras). Decisi
    segment. Rows cover every second of each segment (gap seconds as null rows flagged
    ``no_epoch``/``no_fix``) plus seconds with no-fix epochs outside segments (segment null).
    No derivative, filter or shift crosses a segment boundary.
-4. **Kinematics**: UTM (zone of the centre of the fixes' bounding box, one pyproj Transformer per
-   zone, cached). Distances are divided by the UTM point scale factor k = 0.9996·(1 + E²/2R²).
+4. **Kinematics** (``kinematics = "thesis"``; the default ``"smoother"`` replaces speed,
+   acceleration, dh/dt and grade by :mod:`mobility.kinematics` and adds their standard deviations,
+   the quality flags below still judge the Eq. 11 accelerations of the raw speeds): UTM (zone
+   of the centre of the fixes' bounding box, one pyproj Transformer per zone, cached). Distances are divided by the UTM point scale factor k = 0.9996·(1 + E²/2R²).
    Speed = receiver SOG (``speed_source`` "sog") or, where SOG is missing, the central
    difference of positions ("positions"). GPS lag L: speed_mps(t) = v_gps(t + L) (linear
    interpolation inside the segment, only on rows that have a fix), acceleration by Eq. 11

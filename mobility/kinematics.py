@@ -574,27 +574,36 @@ def smooth_kinematics(inp: _Inputs, prior: ReceiverPrior, params: dict | None = 
     return Kinematics(m(vc), m(a), m(dhdt), m(th), m(sv), m(sa), m(corr), m(sdh), m(sth), p)
 
 
+class KinematicSampler:
+    """Joint posterior draws of a mission's kinematics (one smoother solve, any number of draws):
+    speed (clipped at 0), acceleration and dh/dt = θ·v over the whole mission, errors correlated
+    in time as the posterior says, each draw with one GPS-lag error δL ~ N(0, lag_sd_s²) (v += a·δL,
+    a += jerk·δL). NaN where :func:`smooth_kinematics` gives NaN."""
+
+    def __init__(self, inp: _Inputs, params: dict):
+        self.n = len(inp.t_s)
+        self.ok = _rows_with_speed(inp, params)
+        self.sp = _speed_posterior(inp, params, want_cov=False)
+        self.lag_sd = float(params.get("lag_sd_s", 0.0))
+        self.a_m = self.sp.mean[:, 1]
+        self.jerk = _segment_gradient(self.a_m, inp.seg)
+        self.hp = (_height_posterior(inp, params, self.sp.mean[:, 0], want_cov=False)
+                   if np.isfinite(inp.height).any() else None)
+
+    def draws(self, n_draws: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        xs = self.sp.draws(n_draws, rng)
+        dl = rng.normal(0.0, self.lag_sd, n_draws)[:, None]
+        v = np.clip(xs[:, :, 0] + self.a_m[None] * dl, 0.0, None)
+        a = xs[:, :, 1] + self.jerk[None] * dl
+        th = self.hp.draws(n_draws, rng)[:, :, 1] if self.hp is not None else np.zeros((n_draws, self.n))
+        nan = ~self.ok[None, :]
+        return {"speed_mps": np.where(nan, np.nan, v), "accel_mps2": np.where(nan, np.nan, a),
+                "dhdt_mps": np.where(nan, np.nan, th * v), "grade": np.where(nan, np.nan, th)}
+
+
 def kinematic_draws(inp: _Inputs, params: dict, n_draws: int, seed: int = 0) -> dict[str, np.ndarray]:
-    """Joint posterior draws (n_draws, rows) of speed (clipped at 0), acceleration and dh/dt = θ·v
-    over the whole mission (errors correlated in time as the posterior says), for mission totals.
-    NaN where :func:`smooth_kinematics` gives NaN."""
-    rng = np.random.default_rng(seed)
-    n = len(inp.t_s)
-    ok = _rows_with_speed(inp, params)
-    sp = _speed_posterior(inp, params, want_cov=False)
-    xs = sp.draws(n_draws, rng)
-    dl = rng.normal(0.0, float(params.get("lag_sd_s", 0.0)), n_draws)[:, None]  # one lag error per draw
-    a_m = sp.mean[:, 1]
-    v = np.clip(xs[:, :, 0] + a_m[None] * dl, 0.0, None)
-    a = xs[:, :, 1] + _segment_gradient(a_m, inp.seg)[None] * dl
-    if np.isfinite(inp.height).any():
-        hp = _height_posterior(inp, params, sp.mean[:, 0], want_cov=False)
-        th = hp.draws(n_draws, rng)[:, :, 1]
-    else:
-        th = np.zeros((n_draws, n))
-    nan = ~ok[None, :]
-    return {"speed_mps": np.where(nan, np.nan, v), "accel_mps2": np.where(nan, np.nan, a),
-            "dhdt_mps": np.where(nan, np.nan, th * v), "grade": np.where(nan, np.nan, th)}
+    """``n_draws`` joint posterior draws (n_draws, rows) at once (see :class:`KinematicSampler`)."""
+    return KinematicSampler(inp, params).draws(n_draws, np.random.default_rng(seed))
 
 
 def inputs_from_frames(frames, lag_s: float) -> _Inputs:
@@ -635,5 +644,5 @@ def params_from_info(info: dict) -> dict | None:
 
 
 __all__ = ["ChainPosterior", "Kinematics", "PROFILES", "ReceiverPrior", "chain_posterior", "fit_params",
-           "grade_model", "inputs_from_frames", "kinematic_draws", "make_inputs", "profile_for", "singer_model",
+           "grade_model", "inputs_from_frames", "kinematic_draws", "KinematicSampler", "make_inputs", "profile_for", "singer_model",
            "smooth_kinematics", "params_to_info", "params_from_info"]

@@ -274,14 +274,19 @@ SPECS_LIST: list[Table] = [
             C("lon_deg", F64, "°", "longitude, WGS 84"),
             C("alt_hae_m", F64, "m", "height above the ellipsoid (HAE; MSL + geoid separation when "
                                      "HAE is missing, MSL when both are: `mission_info.height`)"),
-            C("speed_mps", F64, "m/s", "GPS speed corrected for the lag L: v(t) = v_gps(t + L) "
-                                       "(Sec. 4.3.9), inside the segment"),
-            C("accel_mps2", F64, "m/s²", "central difference of speed_mps (Eq. 11)"),
-            C("dhdt_mps", F64, "m/s", "central difference of the height after a running mean over "
-                                      "mission.toml `elevation_filter_s` (5 s, Eq. 9); 0 for a log "
-                                      "without any height"),
-            C("grade", F64, "", "rise / run = dh/dt ÷ the unshifted GPS speed, where moving and "
-                                "v ≥ 0.5 m/s; null elsewhere"),
+            C("speed_mps", F64, "m/s", "true speed at t: by default the smoother's posterior mean "
+                                       "(`mobility.kinematics`: SOG observing v(t − L), L the GPS lag); "
+                                       "`kinematics = \"thesis\"`: v_gps(t + L) (Sec. 4.3.9), inside "
+                                       "the segment"),
+            C("accel_mps2", F64, "m/s²", "the smoother's acceleration (Singer model); thesis: the "
+                                         "central difference of speed_mps (Eq. 11)"),
+            C("dhdt_mps", F64, "m/s", "the vehicle's rate of climb θ·V (smoother: road grade θ times "
+                                      "speed, so the receiver's height drift and a parked vehicle "
+                                      "give none); thesis: central difference of the height after a "
+                                      "running mean over `elevation_filter_s` (5 s, Eq. 9); 0 for a "
+                                      "log without any height"),
+            C("grade", F64, "", "rise / run: the smoother's road grade θ (thesis: dh/dt ÷ the "
+                                "unshifted GPS speed), where moving and v ≥ 0.5 m/s; null elsewhere"),
             C("heading_deg", F64, "°", "course, true north (receiver course, else the bearing of the "
                                        "displacement); null where not moving"),
             C("turn_radius_m", F64, "m", "radius of the circle through three track points ≥ max(10 m, "
@@ -313,6 +318,12 @@ SPECS_LIST: list[Table] = [
             X("speed_gps_mps", F64, "m/s", "the GPS speed before the lag shift"),
             X("alt_filtered_m", F64, "m", "the height after the running mean (before dh/dt)"),
             X("n_epochs", I32, "count", "receiver epochs in the second (0 for a gap second)"),
+            X("speed_sd_mps", F64, "m/s", "standard deviation of speed_mps (smoother posterior and "
+                                          "the GPS lag's uncertainty); null under kinematics = thesis"),
+            X("accel_sd_mps2", F64, "m/s²", "standard deviation of accel_mps2"),
+            X("speed_accel_corr", F64, "", "correlation of the speed and acceleration errors"),
+            X("dhdt_sd_mps", F64, "m/s", "standard deviation of dhdt_mps"),
+            X("grade_sd", F64, "", "standard deviation of the road grade θ"),
             X("vehicle_speed_can_mps", F64, "m/s", "vehicle speed from CAN, mean over the second"),
             X("gear_source", STR, "", "`can` (from the bus) or `ratio` (inferred); null without a gear"),
             X("drawbar_n", F64, "N", "drawbar load from the CAN signal of mission.toml "
@@ -358,6 +369,22 @@ SPECS_LIST: list[Table] = [
             X("n_gps_flagged", I64, "count", "seconds not gps_ok"),
             X("n_speed_from_positions", I64, "count", "seconds whose speed came from positions"),
             X("n_can_seconds", I64, "count", "seconds with a CAN wheel speed"),
+            X("kinematics", STR, "", "mission.toml `kinematics`: `smoother` or `thesis`"),
+            X("kin_profile", STR, "", "the smoother's receiver noise prior (`autonomous`, `dgps`, "
+                                      "`rtk`: mission.toml `receiver`, else by GGA fix quality)"),
+            X("kin_fitted", BOOL, "", "the hyper-parameters below were fitted (maximum likelihood); "
+                                      "false: the prior's (under 60 s of data)"),
+            X("kin_sigma_a", F64, "m/s²", "the speed channel's acceleration standard deviation (Singer)"),
+            X("kin_tau_a", F64, "s", "its correlation time"),
+            X("kin_sigma_v", F64, "m/s", "speed-over-ground noise (× HDOP / median HDOP per epoch)"),
+            X("kin_sigma_h", F64, "m", "height white noise"),
+            X("kin_q_drift", F64, "m²/s", "the receiver's height drift, a random walk"),
+            X("kin_q_grade", F64, "1/m", "the road grade's random walk per metre travelled"),
+            X("kin_lag_sd_s", F64, "s", "the GPS lag's standard deviation used (≥ 0.25 s)"),
+            X("kin_speed_loglik", F64, "", "log-likelihood of the speeds at the fit"),
+            X("kin_speed_evals", I64, "count", "likelihood evaluations of the speed fit"),
+            X("kin_height_loglik", F64, "", "log-likelihood of the heights at the fit"),
+            X("kin_height_evals", I64, "count", "likelihood evaluations of the height fit"),
             X("info_json", STR, "", "all of the above and the lists (receiver files kept and dropped, "
                                     "moving thresholds, clock details) as JSON"),
         ),
@@ -388,6 +415,14 @@ SPECS_LIST: list[Table] = [
                                  "invalidating `mr_flag` (`nc-clamped`)"),
             X("p_accessory_kw", F64, "kW", "accessory power from engine rpm (the vehicle's "
                                            "accessory line, Eq. 24)"),
+            *(X(f"p_{t}_sigma_kw", F64, "kW", f"standard deviation of p_{t}_kw: the kinematics' "
+                                             "variances and the vehicle's tolerances (`*_sd`), "
+                                             "linearised (`mobility.uncertainty`); null under "
+                                             "kinematics = thesis")
+              for t in ("mr", "grade", "inertia", "drag", "drawbar")),
+            X("p_mobility_sigma_kw", F64, "kW", "standard deviation of p_mobility_kw (the terms' "
+                                                "errors correlated through V, a and the mass): the "
+                                                "95 % band is ±1.96 σ"),
             X("gamma", F64, "", "rotational-inertia factor γ used (per gear, else from the wheels' "
                                 "inertia, else 0)"),
             X("soil", STR, "", "`fine` or `coarse` (terrain polygon, else mission.toml `soil`)"),
@@ -412,6 +447,11 @@ SPECS_LIST: list[Table] = [
             C("bin_hi_kw", F64, "kW", "upper edge (exclusive); +inf for the last bin"),
             C("seconds", F64, "s", "counted time with bin_lo ≤ P < bin_hi"),
             C("share", F64, "", "seconds / counted seconds (sums to 1 when the bins cover the line)"),
+            X("share_sigma", F64, "", "standard deviation of share over the posterior draws of the "
+                                      "mission's power (mission.toml `uncertainty_draws`); null "
+                                      "under kinematics = thesis"),
+            X("share_lo", F64, "", "95 % interval of share: share − 1.96·share_sigma, ≥ 0"),
+            X("share_hi", F64, "", "share + 1.96·share_sigma, ≤ 1"),
         ),
         key=("bin_lo_kw",),
         counts="Counted seconds: `valid`, finite P_mobility and `moving` (Sec. 5.3: \"for the "
@@ -476,6 +516,14 @@ SPECS_LIST: list[Table] = [
             C("gps_lag_s", F64, "s", "GPS lag used (estimated or configured)"),
             C("can_clock_offset_s", F64, "s", "CAN clock offset used (null without CAN)"),
             C("can_clock_drift", F64, "", "CAN clock drift used (null without CAN)"),
+            X("positive_energy_sigma_kwh", F64, "kWh", "standard deviation of positive_energy_kwh "
+                                                       "over the posterior draws (errors correlated "
+                                                       "in time; one vehicle-parameter draw each)"),
+            X("negative_energy_sigma_kwh", F64, "kWh", "standard deviation of negative_energy_kwh"),
+            X("avg_positive_power_sigma_kw", F64, "kW", "standard deviation of avg_positive_power_kw"),
+            X("share_positive_sigma", F64, "", "standard deviation of share_positive"),
+            X("uncertainty_draws", I64, "count", "posterior draws behind the σ (0: none, e.g. "
+                                                 "kinematics = thesis)"),
         ),
         counts="Moving = `moving` true; time from the rows with a GPS speed, each standing for the "
                "time to its neighbours. The NREL metrics never difference across a segment break or "

@@ -144,97 +144,131 @@ def add_power_sigma(frames: pl.DataFrame, power: pl.DataFrame, cfg) -> pl.DataFr
 
 # ----------------------------------------------------------------------------- mission totals
 
+DRAW_CHUNK = 25  # draws are made and reduced this many at a time (memory: chunk × seconds)
+
+
+class PowerSampler:
+    """Joint draws of P_mobility (kW) over a mission: kinematic posterior draws (regenerated from
+    the frames and the fitted hyper-parameters) and one parameter draw (mass, Crr, C_DA ~
+    N(value, sd), kept > 0) per mission draw, through the thesis-form terms."""
+
+    def __init__(self, frames: pl.DataFrame, power: pl.DataFrame, cfg, params: dict, lag_s: float):
+        from mobility import kinematics as K
+
+        self.kin = K.KinematicSampler(K.inputs_from_frames(frames, lag_s), params)
+        self.tm = term_model(frames, power, cfg)
+
+    def draws(self, n_draws: int, rng: np.random.Generator) -> np.ndarray:
+        tm = self.tm
+        D = self.kin.draws(n_draws, rng)
+        dm = np.clip(rng.normal(0.0, tm.mass_sd, n_draws), -0.5 * tm.mass_kg, None)[:, None]
+        dc = np.clip(rng.normal(0.0, tm.crr_sd, n_draws), -tm.crr, None)[:, None]
+        cda = np.clip(tm.cda_m2 + rng.normal(0.0, tm.cda_sd, n_draws), 0.0, None)[:, None]
+        v, a, dh = D["speed_mps"], D["accel_mps2"], D["dhdt_mps"]
+        m = tm.mass_kg + dm
+        r = tm.r_kn[None] + tm.dr_dm[None] * dm + tm.dr_dcrr[None] * dc
+        return (r * v + m * G_MPS2 / 1000.0 * dh + m * (1.0 + tm.gamma[None]) / 1000.0 * a * v
+                + tm.k_drag * cda * v ** 3 + tm.f_db_kn[None] * v)
+
+
 def power_draws(frames: pl.DataFrame, power: pl.DataFrame, cfg, info: dict, n_draws: int,
                 seed: int = DRAW_SEED) -> np.ndarray | None:
-    """``n_draws`` joint draws (n_draws, rows) of P_mobility (kW) over the mission: kinematic
-    posterior draws (regenerated from the frames and ``info``'s hyper-parameters) and one
-    parameter draw (mass, Crr, C_DA ~ N(value, sd), > 0) per mission draw. None when the frames
-    used no smoother (no hyper-parameters in ``info``) or ``n_draws`` is 0."""
-    from mobility import kinematics as K
+    """``n_draws`` joint draws (n_draws, rows) of P_mobility at once (:class:`PowerSampler`); None
+    when the frames used no smoother (no hyper-parameters in ``info``) or ``n_draws`` is 0."""
+    from mobility.kinematics import params_from_info
 
-    p = K.params_from_info(info)
+    p = params_from_info(info)
     if p is None or n_draws <= 0 or frames.height == 0:
         return None
-    inp = K.inputs_from_frames(frames, float(info.get("gps_lag_s", 0.0)))
-    D = K.kinematic_draws(inp, p, n_draws, seed)
-    tm = term_model(frames, power, cfg)
-    rng = np.random.default_rng([seed, 1])
-    dm = np.clip(rng.normal(0.0, tm.mass_sd, n_draws), -0.5 * tm.mass_kg, None)[:, None]
-    dc = np.clip(rng.normal(0.0, tm.crr_sd, n_draws), -tm.crr, None)[:, None]
-    cda = np.clip(tm.cda_m2 + rng.normal(0.0, tm.cda_sd, n_draws), 0.0, None)[:, None]
-    v, a, dh = D["speed_mps"], D["accel_mps2"], D["dhdt_mps"]
-    m = tm.mass_kg + dm
-    r = tm.r_kn[None] + tm.dr_dm[None] * dm + tm.dr_dcrr[None] * dc
-    return (r * v + m * G_MPS2 / 1000.0 * dh + m * (1.0 + tm.gamma[None]) / 1000.0 * a * v
-            + tm.k_drag * cda * v ** 3 + tm.f_db_kn[None] * v)
+    return PowerSampler(frames, power, cfg, p, float(info.get("gps_lag_s", 0.0))).draws(
+        n_draws, np.random.default_rng(seed))
 
 
 @dataclass
 class MissionUncertainty:
-    draws: np.ndarray | None  # (n_draws, rows of frames)
-    row_of_utc: dict
+    """Per-draw mission figures (one entry per draw), reduced chunk by chunk from the draws."""
 
-    def _select(self, power, frames, moving_only: bool):
-        from mobility.duty import _selected
+    n_draws: int
+    e_pos: np.ndarray
+    e_neg: np.ndarray
+    avg_pos: np.ndarray
+    share_pos: np.ndarray
+    duty_shares: np.ndarray | None  # (n_draws, bins)
 
-        sel = _selected(power, frames, "p_mobility_kw", moving_only=moving_only)
-        idx = np.array([self.row_of_utc[u] for u in sel["utc"].to_list()], dtype=np.int64)
-        return idx, sel["w_s"].to_numpy()
-
-    def summary_columns(self, power, frames) -> dict[str, float | None]:
+    def summary_columns(self, power=None, frames=None) -> dict[str, float | int | None]:
         """σ of the mission totals over the draws (same seconds and weights as mission_summary)."""
-        out = {c: None for c in SUMMARY_SIGMA_COLUMNS}
-        if self.draws is None:
-            out["uncertainty_draws"] = 0
+        out: dict[str, float | int | None] = {c: None for c in SUMMARY_SIGMA_COLUMNS}
+        out["uncertainty_draws"] = int(self.n_draws)
+        if self.n_draws < 2:
             return out
-        P = self.draws
-        out["uncertainty_draws"] = int(P.shape[0])
-        ia, wa = self._select(power, frames, moving_only=False)
-        pa = np.nan_to_num(P[:, ia], nan=0.0)
-        out["positive_energy_sigma_kwh"] = float(np.std((np.clip(pa, 0, None) * wa).sum(1) / 3600.0, ddof=1))
-        out["negative_energy_sigma_kwh"] = float(np.std((np.clip(pa, None, 0) * wa).sum(1) / 3600.0, ddof=1))
-        im, wm = self._select(power, frames, moving_only=True)
-        if im.size:
-            pm = np.nan_to_num(P[:, im], nan=0.0)
-            pos = pm > 0
-            wpos = (pos * wm).sum(1)
-            avg = np.where(wpos > 0, (pm * pos * wm).sum(1) / np.where(wpos > 0, wpos, 1.0), np.nan)
-            share = wpos / wm.sum()
-            out["avg_positive_power_sigma_kw"] = float(np.nanstd(avg, ddof=1))
-            out["share_positive_sigma"] = float(np.std(share, ddof=1))
+        out["positive_energy_sigma_kwh"] = float(np.std(self.e_pos, ddof=1))
+        out["negative_energy_sigma_kwh"] = float(np.std(self.e_neg, ddof=1))
+        if np.isfinite(self.avg_pos).sum() >= 2:
+            out["avg_positive_power_sigma_kw"] = float(np.nanstd(self.avg_pos, ddof=1))
+        if np.isfinite(self.share_pos).sum() >= 2:
+            out["share_positive_sigma"] = float(np.nanstd(self.share_pos, ddof=1))
         return out
 
-    def duty_columns(self, duty: pl.DataFrame, power, frames) -> pl.DataFrame:
+    def duty_columns(self, duty: pl.DataFrame, power=None, frames=None) -> pl.DataFrame:
         """``duty`` (a duty_cycle table) with share_sigma and the 95 % interval share_lo/share_hi."""
-        if self.draws is None or duty.height == 0:
+        if self.n_draws < 2 or self.duty_shares is None or duty.height != self.duty_shares.shape[1]:
             return duty.with_columns([pl.lit(None, dtype=pl.Float64).alias(c) for c in DUTY_SIGMA_COLUMNS])
-        im, wm = self._select(power, frames, moving_only=True)
-        edges = np.concatenate([duty["bin_lo_kw"].to_numpy(), duty["bin_hi_kw"].to_numpy()[-1:]])
-        nb = len(edges) - 1
-        if im.size == 0:
-            sig = np.full(nb, np.nan)
-        else:
-            P = self.draws[:, im]
-            idx = np.searchsorted(edges, P, side="right") - 1
-            inside = (idx >= 0) & (idx < nb) & np.isfinite(P)
-            S = P.shape[0]
-            flat = (np.arange(S)[:, None] * nb + np.clip(idx, 0, nb - 1))[inside]
-            w = np.broadcast_to(wm, P.shape)[inside]
-            shares = np.bincount(flat, weights=w, minlength=S * nb).reshape(S, nb) / wm.sum()
-            sig = shares.std(0, ddof=1)
+        sig = self.duty_shares.std(0, ddof=1)
         share = duty["share"].to_numpy()
         return duty.with_columns(pl.Series("share_sigma", sig), pl.Series("share_lo", np.clip(share - 1.96 * sig, 0, 1)),
                                  pl.Series("share_hi", np.clip(share + 1.96 * sig, 0, 1)))
 
 
+def _rows(frames: pl.DataFrame, sel: pl.DataFrame) -> np.ndarray:
+    """Row numbers of ``frames`` of the selected seconds (``sel.utc``)."""
+    idx = frames.select("utc").with_row_index("_i").join(sel.select("utc"), on="utc", how="inner", maintain_order="right")
+    return idx["_i"].to_numpy().astype(np.int64)
+
+
 def mission_uncertainty(frames: pl.DataFrame, power: pl.DataFrame, cfg, info: dict | None,
                         alignment=None) -> MissionUncertainty:
-    """The draws for a mission's totals (``cfg.uncertainty_draws`` of them); the GPS lag from
-    ``alignment`` (else ``info``)."""
+    """The per-draw figures of a mission (``cfg.uncertainty_draws`` draws, DRAW_CHUNK at a time):
+    positive and negative energy over the valid seconds; average positive power, share positive and
+    the duty-cycle shares over the moving valid seconds (the seconds and weights of
+    :mod:`mobility.duty`). The GPS lag from ``alignment`` (else ``info``)."""
+    from mobility.duty import _selected
+    from mobility.kinematics import params_from_info
+
     n = int(getattr(cfg, "uncertainty_draws", 0) or 0)
     info = dict(info or {})
-    if alignment is not None:
-        info["gps_lag_s"] = alignment.gps_lag_s
-    draws = power_draws(frames, power, cfg, info, n) if frames.height else None
-    utc = frames["utc"].to_list() if frames.height else []
-    return MissionUncertainty(draws, {u: i for i, u in enumerate(utc)})
+    lag = alignment.gps_lag_s if alignment is not None else float(info.get("gps_lag_s", 0.0))
+    p = params_from_info(info)
+    empty = MissionUncertainty(0, *(np.zeros(0),) * 4, None)
+    if p is None or n <= 0 or frames.height == 0 or power.height == 0:
+        return empty
+    sel_all = _selected(power, frames, "p_mobility_kw", moving_only=False)
+    sel_mov = _selected(power, frames, "p_mobility_kw", moving_only=True)
+    ia, wa = _rows(frames, sel_all), sel_all["w_s"].to_numpy()
+    im, wm = _rows(frames, sel_mov), sel_mov["w_s"].to_numpy()
+    edges = np.asarray([float(b) for b in cfg.vehicle.duty_bins_kw])
+    nb = len(edges) - 1
+    sampler = PowerSampler(frames, power, cfg, p, lag)
+    e_pos, e_neg, avg, share, duty = [], [], [], [], []
+    for c, k in enumerate(range(0, n, DRAW_CHUNK)):
+        P = sampler.draws(min(DRAW_CHUNK, n - k), np.random.default_rng([DRAW_SEED, c]))
+        pa = np.nan_to_num(P[:, ia], nan=0.0)
+        e_pos.append((np.clip(pa, 0, None) * wa).sum(1) / 3600.0)
+        e_neg.append((np.clip(pa, None, 0) * wa).sum(1) / 3600.0)
+        S = P.shape[0]
+        if im.size:
+            pm = P[:, im]
+            fin = np.isfinite(pm)
+            pos = fin & (pm > 0)
+            wpos = (pos * wm).sum(1)
+            avg.append(np.where(wpos > 0, (np.where(pos, pm, 0.0) * wm).sum(1) / np.where(wpos > 0, wpos, 1.0), np.nan))
+            share.append(wpos / wm.sum())
+            b = np.searchsorted(edges, pm, side="right") - 1
+            inside = (b >= 0) & (b < nb) & fin
+            flat = (np.arange(S)[:, None] * nb + np.clip(b, 0, nb - 1))[inside]
+            w = np.broadcast_to(wm, pm.shape)[inside]
+            duty.append(np.bincount(flat, weights=w, minlength=S * nb).reshape(S, nb) / wm.sum())
+        else:
+            avg.append(np.full(S, np.nan))
+            share.append(np.full(S, np.nan))
+    return MissionUncertainty(n, np.concatenate(e_pos), np.concatenate(e_neg), np.concatenate(avg),
+                              np.concatenate(share), np.concatenate(duty) if duty else None)

@@ -113,22 +113,26 @@ def patrols(tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.parametrize("rcv", ["trimble-132", "garmin-18"])
 def test_band_is_calibrated_on_the_proving_ground(patrols, rcv):
-    """The true power lies within the 95 % band (±1.96 σ) of P_mobility for 88-99 % of the moving
-    seconds of a short patrol (issue 16's target on full missions: 90-98 %; measured here 94-96 %),
-    and the positive energy's ±2σ interval holds the true positive energy."""
+    """The true power of each second lies within the 95 % band (±1.96 σ) of P_mobility for 90-99 %
+    of the moving seconds of a short patrol (issue 16's target on full missions: 90-98 %; measured
+    here 95.5 % Trimble, 91.3 % Garmin, whose errors grow under tree cover without its DOP saying
+    so), and the positive energy's ±2σ interval holds the true positive energy. The truth is the
+    simulated power averaged over the second [t − 0.5, t + 0.5) (``p_mobility_mean_kw``), what a 1 Hz
+    value stands for in E = Σ P·1 s and what CAN-measured power is (thesis Appendix B); the
+    instantaneous power at t has sub-second swings no 1 Hz receiver sees (benchmarks/README.md)."""
     t, out = patrols[rcv]
     j = out["power_1hz"].join(t.frame, on="utc", suffix="_t").filter(pl.col("speed_mps") > 0.3)
-    e = (j["p_mobility_kw"] - j["p_mobility_kw_t"]).to_numpy()
+    e = (j["p_mobility_kw"] - j["p_mobility_mean_kw"]).to_numpy()
     s = j["p_mobility_sigma_kw"].fill_null(np.nan).to_numpy()
     ok = np.isfinite(e) & np.isfinite(s)
     assert ok.sum() > 250
     cover = np.mean(np.abs(e[ok]) <= 1.96 * s[ok])
-    assert 0.88 <= cover <= 0.99, cover
+    assert 0.90 <= cover <= 0.99, cover
     sm = out["mission_summary"].row(0, named=True)
     valid = out["power_1hz"].filter(pl.col("valid")).select("utc")
-    e_true = float(t.frame.join(valid, on="utc")["p_mobility_kw"].clip(0, None).sum()) / 3600.0
+    e_true = float(t.frame.join(valid, on="utc")["p_mobility_mean_kw"].clip(0, None).sum()) / 3600.0
     assert sm["uncertainty_draws"] == 200 and sm["positive_energy_sigma_kwh"] > 0
-    assert abs(sm["positive_energy_kwh"] - e_true) <= 2 * sm["positive_energy_sigma_kwh"] + 0.02 * e_true
+    assert abs(sm["positive_energy_kwh"] - e_true) <= 2 * sm["positive_energy_sigma_kwh"], (sm, e_true)
 
 
 @pytest.mark.slow
