@@ -62,6 +62,7 @@ GRADE_MIN_STEP_M = 0.02  # Δs floor for the grade random walk (keeps Q invertib
 LAG_SD_FLOOR_S = 0.25  # the GPS lag is known to a quarter second at best: its estimates against
 # the proving ground's truth miss by 0.2-0.3 s (tests/test_simulate_recovery.py) whatever their own
 # standard error says, and a number in mission.toml is no better (thesis Table 25: 0-2 s)
+MIN_SEGMENT_SPEEDS = 3  # a segment needs at least this many speed measurements to be estimated
 FIT_MAX_NODES = 8000  # hyper-parameters are fitted on at most this many seconds (whole segments)
 
 
@@ -523,13 +524,16 @@ def _rows_with_speed(inp: _Inputs, p: dict) -> np.ndarray:
     cover = np.zeros(n, bool)
     if len(node):
         segn = inp.seg[node]
-        lo = np.full(int(inp.seg.max()) + 1, n)
-        hi = np.full(int(inp.seg.max()) + 1, -1)
+        ns = int(inp.seg.max()) + 1
+        lo, hi = np.full(ns, n), np.full(ns, -1)
         np.minimum.at(lo, segn, node)
         np.maximum.at(hi, segn, node)
+        cnt = np.bincount(segn, minlength=ns)
         rows = np.arange(n)
         s_ = np.clip(inp.seg, 0, None)
-        cover = (inp.seg >= 0) & (rows >= lo[s_]) & (rows <= hi[s_])
+        # like a central difference, an acceleration needs measurements around it: a segment with
+        # fewer than MIN_SEGMENT_SPEEDS speeds gives none (its values would be the prior's)
+        cover = (inp.seg >= 0) & (rows >= lo[s_]) & (rows <= hi[s_]) & (cnt[s_] >= MIN_SEGMENT_SPEEDS)
     return cover & inp.has_fix
 
 
