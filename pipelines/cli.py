@@ -117,7 +117,7 @@ def cmd_demo(a) -> int:
     print()
     print(f"landing folder : {landing}")
     print(f"Parquet lake   : {lake}")
-    print(f"DuckDB catalog : {lake / 'fleet.duckdb'}   (duckdb -readonly {lake / 'fleet.duckdb'})")
+    print(f"DuckDB catalog : {lake / 'fleet.duckdb'}   (mobility sql --lake {lake})")
     print(f"report         : {report}")
     print(f"done in {time.time() - t0:.1f} s")
     return 0 if summary.ok else 2
