@@ -64,16 +64,17 @@ def write_report(lake: str | Path) -> Path:
 
         from mobility.plots import exceedance_png
 
-        ex = con.sql("select e.vehicle_id, e.mission_id, m.vehicle_type, e.p_kw, e.share_greater "
+        ex = con.sql("select e.vehicle_id, e.mission_id, m.vehicle_type, m.site, e.p_kw, e.share_greater "
                      "from exceedance e join missions m using (vehicle_id, mission_id) "
-                     "order by 1, 2, 4").pl()
+                     "order by 1, 2, 5").pl()
         parts.append("## Percent of time power greater than\n")
         for vtype in sorted(ex["vehicle_type"].unique().drop_nulls().to_list()):
             sub = ex.filter(pl.col("vehicle_type") == vtype)
-            curves = {f"{v}/{m}": g for (v, m), g in sub.group_by(["vehicle_id", "mission_id"],
-                                                                  maintain_order=True)}
+            curves = {f"{v} / {m}" + (f" ({site})" if site else ""): g
+                      for (v, m, site), g in sub.group_by(["vehicle_id", "mission_id", "site"],
+                                                          maintain_order=True)}
             png = lake / f"report_exceedance_{vtype}.png"
-            atomic_write_bytes(png, exceedance_png(curves))
+            atomic_write_bytes(png, exceedance_png(curves, title=vtype))
             parts.append(f"![{vtype}]({png.name})\n")
     except Exception as e:  # the plots are a convenience; the tables above are the report
         parts.append(f"(plots not available: {e})")
