@@ -74,7 +74,8 @@ def _power_frame(n=600) -> pl.DataFrame:
     utc = [dt.datetime(2011, 12, 16, 15) + dt.timedelta(seconds=int(s)) for s in t]
     terms = {c: 5.0 * (i + 1) * np.sin(2 * np.pi * t / (60 + 17 * i)) for i, (c, *_rest) in enumerate(plots.TERMS)}
     total = sum(terms.values())
-    return pl.DataFrame({"utc": utc, **terms, "p_mobility_kw": total, "p_drivewheel_kw": total * 1.1})
+    return pl.DataFrame({"utc": utc, **terms, "p_mobility_kw": total, "p_mobility_sigma_kw": 0.05 * np.abs(total) + 0.5,
+                         "p_drivewheel_kw": total * 1.1})
 
 
 def _pixels(png: bytes) -> set[tuple[int, int, int]]:
