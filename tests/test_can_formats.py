@@ -8,6 +8,7 @@ from pathlib import Path
 
 import can
 import numpy as np
+import polars as pl
 import pytest
 
 from mobility.can import read_frames, sniff_can
@@ -151,13 +152,21 @@ def test_unknown_and_missing_files_raise_input_error(tmp_path):
         read_frames(tmp_path / "nope.log")
 
 
-def test_truncated_gzip_is_one_clear_error(tmp_path):
+def test_truncated_gzip_keeps_what_it_holds_and_says_so(tmp_path):
+    """A gzip stream cut short (issue 17: truncated containers say so): the frames before the cut
+    are kept - the same as the uncompressed log's first frames - and one 'truncated file' reject
+    says where the text stops and that what followed is lost."""
     src = (PC / "issue_1256.asc").read_bytes()
+    full = read_frames(PC / "issue_1256.asc")
     gz = gzip.compress(src)
     p = tmp_path / "cut.asc.gz"
     p.write_bytes(gz[: len(gz) // 2])
-    with pytest.raises(InputError, match="gzip"):
-        read_frames(p)
+    res = read_frames(p)
+    assert 0 < res.frames.height < full.frames.height
+    assert res.frames.equals(full.frames.head(res.frames.height))
+    cut = res.rejects.filter(pl.col("reason") == "truncated file")
+    assert cut.height == 1 and "truncated gzip stream" in cut["raw"][0] and "lost" in cut["raw"][0]
+    assert "truncated gzip stream" in res.stats["warning"]
 
 
 def test_truncated_candump_keeps_frames_and_counts_the_cut_line(tmp_path):

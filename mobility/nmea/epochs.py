@@ -18,6 +18,26 @@ MASK_BITS = {"GGA": 1, "RMC": 2, "GNS": 4, "GLL": 8, "VTG": 16, "GSA": 32, "ZDA"
 """Bit of each sentence type in an epoch's ``sentence_mask``."""
 
 
+ONCE_PER_EPOCH = ("GGA", "RMC", "GNS", "GLL", "VTG", "ZDA")
+"""Sentence types a receiver sends once per epoch (per talker): a second one with the same time of
+day is a receiver whose clock did not advance, not more of the same epoch. (GSA is sent once per
+constellation, several per epoch, and is not checked.)"""
+R_REPEATED = "repeated {} within one epoch (time of day not advancing)"
+
+
+def repeated_in_epoch(sent: pl.DataFrame) -> np.ndarray:
+    """Rows (of sentences in line order, whole epochs) that repeat a type of ``ONCE_PER_EPOCH`` of
+    the same talker within one epoch: only the first is used, the others go to rejects
+    (``R_REPEATED``), so a frozen clock loses no line silently."""
+    if sent.height < 2:
+        return np.zeros(sent.height, bool)
+    epoch = _epoch_bounds(sent, 0)[2]
+    d = pl.DataFrame({"e": epoch, "t": sent["stype"], "k": sent["talker"].fill_null("")})
+    rep = d.select(((pl.int_range(pl.len()).over("e", "t", "k") > 0)
+                    & pl.col("t").is_in(ONCE_PER_EPOCH)).alias("r"))["r"]
+    return rep.to_numpy()
+
+
 def _last_valid(valid: np.ndarray, first: np.ndarray) -> np.ndarray:
     """Per epoch (rows ``first[k]`` to ``first[k+1]-1``): index of its last row where ``valid``, or -1."""
     idx = np.where(valid, np.arange(len(valid), dtype=np.int32), np.int32(-1))

@@ -28,7 +28,7 @@ REASONS = {
 @dataclass
 class Lines:
     """Per line of a chunk (numpy arrays, one entry per line): ``starts``/``ends`` the sentence's
-    byte range (leading space and trailing CR/spaces stripped), ``star`` its last ``*`` (-1: none),
+    byte range (leading CRs and space and trailing CR/spaces stripped), ``star`` its last ``*`` (-1: none),
     ``reason`` the code of ``REASONS`` (0 = good), ``proprietary`` (``$P...``), ``line_begin``/
     ``line_end`` the whole line's byte range (without the newline)."""
 
@@ -101,7 +101,9 @@ def _line_bounds(a: np.ndarray, ap: np.ndarray, cpos: np.ndarray):
     for _ in range(3):
         m = (ends > starts) & np.isin(ap[np.maximum(ends - 1, 0)], (13, 32))
         ends = ends - m
-    # strip one leading space
+    # strip leading CRs (LF+CR line ends: "...*hh\n\r$GPGGA...") and one leading space
+    for _ in range(2):
+        starts = starts + ((ends > starts) & (ap[starts] == 13))
     starts = starts + ((ends > starts) & (ap[starts] == 32))
     return line_begin, line_end, starts, ends
 

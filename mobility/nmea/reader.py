@@ -16,7 +16,7 @@ from mobility.errors import InputError
 from mobility.nmea import duplicates
 from mobility.nmea.dates import Dates
 from mobility.nmea.duplicates import Dedup, dup_rejects
-from mobility.nmea.epochs import form_epochs
+from mobility.nmea.epochs import R_REPEATED, form_epochs, repeated_in_epoch
 from mobility.nmea.fields import KNOT_MPS
 from mobility.nmea.sentences import SENT_SCHEMA, parse_chunk
 from mobility.nmea.source import SpanReader, check_args, check_file, iter_chunks
@@ -63,6 +63,7 @@ class _ParseState:
     seen_timed: bool = False
     carry_mode: int | None = None       # mode state after the last sentence so far
     epoch0: int = 0                     # number of the next epoch
+    notes: dict = field(default_factory=dict)  # iter_chunks' notes (a truncated gzip stream)
 
 
 def stream_file(path: Path, src: str, date, allow_no_checksum: bool, chunk_lines: int, spill: bool,
@@ -74,8 +75,16 @@ def stream_file(path: Path, src: str, date, allow_no_checksum: bool, chunk_lines
     dates = Dates(src, date, spill, max(chunk_lines, _SPILL_MIN_EPOCHS))
     reader = SpanReader(path)
     dedup = Dedup(reader, src, allow_no_checksum, duplicates.DUP_WINDOW)
+    frozen = [0, None]  # sentences repeated within an epoch, first line
     try:
         for sent, rej in _whole_epochs(path, chunk_lines, st):
+            rep = repeated_in_epoch(sent)
+            if rep.any():  # a clock that does not advance: the repeats are rejected, and said
+                gone = sent.filter(pl.Series(rep))
+                sent = sent.filter(pl.Series(~rep))
+                rej = pl.concat([rej, _span_rejects(reader, src, gone)]).sort("line_no")
+                frozen[0] += gone.height
+                frozen[1] = frozen[1] or int(gone["line_no"][0])
             out_rej = rej if rej.height else None
             if sent.height:
                 ep, st.carry_mode = form_epochs(sent, st.carry_mode, st.epoch0)
@@ -101,20 +110,48 @@ def stream_file(path: Path, src: str, date, allow_no_checksum: bool, chunk_lines
     finally:
         dates.close()
         reader.close()
+    if st.notes.get("truncated"):
+        warnings.append(f"{src}: {st.notes['truncated']}")
+    if frozen[0]:
+        warnings.append(f"{src}: time of day did not advance: {frozen[0]} sentences repeat a type within "
+                        f"one epoch (first at line {frozen[1]}); rejected")
     info.update(lines=st.line0 - 1, counts=st.counts, warnings=warnings,
                 back=(dates.back_n, dates.back_line), dup=[dedup.n, dedup.first_line], reader_path=path)
+
+
+def _span_rejects(reader: SpanReader, src: str, rows: pl.DataFrame) -> pl.DataFrame:
+    """Rejects (reason ``R_REPEATED``) of sentence rows, their text read back by byte range
+    (neighbouring rows in one read)."""
+    b0, b1 = rows["b0"].to_numpy(), rows["b1"].to_numpy()
+    raw: list[str] = []
+    i = 0
+    while i < len(b0):
+        j = i
+        while j + 1 < len(b0) and b0[j + 1] - b1[j] < (1 << 16) and b1[j + 1] - b0[i] <= (32 << 20):
+            j += 1
+        data = reader.read(int(b0[i]), int(b1[j]))
+        raw += [data[int(a - b0[i]):int(b - b0[i])].decode("latin-1").rstrip("\r\n")[:200]
+                for a, b in zip(b0[i:j + 1], b1[i:j + 1])]
+        i = j + 1
+    return pl.DataFrame({"source_file": [src] * rows.height, "line_no": rows["line_no"], "raw": raw,
+                         "reason": [R_REPEATED.format(t) for t in rows["stype"].to_list()]}, schema=REJECTS)
 
 
 def _whole_epochs(path: Path, chunk_lines: int, st: _ParseState) -> Iterator[tuple[pl.DataFrame, pl.DataFrame]]:
     """(sentences, rejects) per chunk of the file, the sentences cut at epoch boundaries: the last
     epoch of a chunk is held back (it may continue in the next chunk) except in the last chunk."""
     carry = pl.DataFrame(schema=SENT_SCHEMA)
-    chunks = iter_chunks(path, chunk_lines)
+    chunks = iter_chunks(path, chunk_lines, st.notes)
     pending = next(chunks, None)
     while pending is not None:
         nxt = next(chunks, None)
         sent, rej, cnt, lead_mode = parse_chunk(pending, st.line0, st.src, st.allow_no_checksum,
                                                 st.seen_timed, st.off)
+        if nxt is None and st.notes.get("truncated") and not pending.endswith(b"\n") and rej.height:
+            last = st.line0 + pending.count(b"\n")  # the line the gzip stream cuts off
+            rej = rej.with_columns(reason=pl.when(pl.col("line_no") == last)
+                                   .then(pl.lit("truncated gzip stream (cut-off last line)"))
+                                   .otherwise(pl.col("reason")))
         if lead_mode is not None:   # mode state from GSA sentences before the first epoch
             st.carry_mode = lead_mode
         st.seen_timed = st.seen_timed or sent.height > 0

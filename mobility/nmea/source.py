@@ -2,30 +2,70 @@
 byte ranges back, and the argument checks shared by the readers."""
 from __future__ import annotations
 
-import gzip
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
+from mobility.compressed import open_input
 from mobility.errors import InputError
 
 
+class _CrAsLf:
+    """A binary file object whose CR bytes read as LF: for logs that end their lines with CR alone
+    (old Macintosh convention, some serial loggers). Byte for byte, so offsets are unchanged."""
+
+    def __init__(self, f):
+        self.f = f
+
+    def read(self, n: int = -1) -> bytes:
+        return self.f.read(n).replace(b"\r", b"\n")
+
+    def seek(self, pos: int, whence: int = 0) -> int:
+        return self.f.seek(pos, whence)
+
+    def tell(self) -> int:
+        return self.f.tell()
+
+    @property
+    def truncated(self):
+        return getattr(self.f, "truncated", None)
+
+    def close(self) -> None:
+        self.f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def open_log(path: Path):
-    """Binary file object of ``path``, gzip-decompressing when its first two bytes are gzip's magic."""
-    with open(path, "rb") as f:
-        magic = f.read(2)
-    return gzip.open(path, "rb") if magic == b"\x1f\x8b" else open(path, "rb")
+    """Binary file object of ``path``: gzip-decompressing when its content is gzip (with the bound on
+    what it may expand to, and the readable part of a truncated stream: ``mobility.compressed``);
+    a log whose first 64 KiB hold CR but no LF (CR-only line ends) reads its CRs as LFs."""
+    f = open_input(path)
+    try:
+        head = f.read(1 << 16)
+        f.seek(0)
+    except BaseException:
+        f.close()
+        raise
+    return _CrAsLf(f) if b"\r" in head and b"\n" not in head else f
 
 
-def iter_chunks(path: Path, chunk_lines: int) -> Iterator[bytes]:
-    """Yield blocks of whole lines (at most ``chunk_lines`` lines each)."""
+def iter_chunks(path: Path, chunk_lines: int, notes: dict | None = None) -> Iterator[bytes]:
+    """Yield blocks of whole lines (at most ``chunk_lines`` lines each). A truncated gzip stream
+    ends the text where it is cut; ``notes["truncated"]`` then says so."""
     block = int(min(max(chunk_lines * 64, 1 << 16), 1 << 26))
     buf = b""
     with open_log(path) as f:
         while True:
             data = f.read(block)
             if not data:
+                if notes is not None and getattr(f, "truncated", None):
+                    notes["truncated"] = f.truncated
                 break
             buf = buf + data if buf else data
             arr = np.frombuffer(buf, dtype=np.uint8)

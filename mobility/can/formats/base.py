@@ -27,6 +27,8 @@ FRAMES = {
 R_FD = "CAN FD frame (not decoded)"
 R_REMOTE = "remote frame"
 R_ERROR = "error frame"
+#: a container or stream cut short (BLF, MF4, gzip): what could not be read, counted where known
+R_TRUNCATED = "truncated file"
 
 #: a reader yields (frames, rejects, info) pieces; info may hold start_time_utc, t0_epoch_s, warning
 Chunk = tuple[pl.DataFrame, pl.DataFrame, dict]

@@ -19,6 +19,7 @@ from mobility.can.formats.base import (
     R_ERROR,
     R_FD,
     R_REMOTE,
+    R_TRUNCATED,
     SIGNATURE,
     Chunk,
     Head,
@@ -61,6 +62,7 @@ def _iter_blf(path: Path, source: str) -> Iterator[Chunk]:
     f = open_log(path)
     try:
         info = _file_header(f, path)
+        expected = info.pop("object_count")
         tail = b""
         obj_index = 0
         batch: list[bytes] = []
@@ -78,10 +80,15 @@ def _iter_blf(path: Path, source: str) -> Iterator[Chunk]:
                 yield frames, rej, info
         buf = tail + b"".join(batch)
         frames, rej, used = _blf_parse_buffer(buf, obj_index, source)
-        truncated = walk.get("truncated")
+        truncated = walk.get("truncated") or getattr(f, "truncated", None)
         if truncated or used < len(buf):
             msg = truncated or f"{len(buf) - used} bytes of an incomplete BLF object at end of file"
-            rej = pl.concat([rej, make_rejects(source, [obj_index + frames.height + rej.height], [msg], "truncated file")])
+            read_n = obj_index + frames.height + rej.height
+            # the header counts the file's objects: each one not read is a reject (one row if it does not)
+            missing = list(range(read_n, expected)) if expected > read_n else [read_n]
+            if expected > read_n:
+                msg = f"{msg}: {expected - read_n} of the header's {expected} objects not read"
+            rej = pl.concat([rej, make_rejects(source, missing, [msg] * len(missing), R_TRUNCATED)])
             info = {**info, "warning": msg}
         yield frames, rej, info
     except (EOFError, zlib.error, gzip.BadGzipFile) as e:
@@ -99,7 +106,7 @@ def _file_header(f, path: Path) -> dict:
     start = _systemtime(h[14:22])
     start_epoch = start.replace(tzinfo=_dt.UTC).timestamp() if start else 0.0
     f.read(h[1] - _BLF_FILE_HDR.size)
-    return {"start_time_utc": start, "t0_epoch_s": start_epoch}
+    return {"start_time_utc": start, "t0_epoch_s": start_epoch, "object_count": int(h[12])}
 
 
 def _payloads(f, walk: dict) -> Iterator[bytes]:

@@ -5,7 +5,6 @@ offsets from the header start time (converted to UTC: ``start_time_utc``); ``cha
 from __future__ import annotations
 
 import datetime as _dt
-import gzip
 import io
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,6 +17,7 @@ from mobility.can.formats.base import (
     R_ERROR,
     R_FD,
     R_REMOTE,
+    R_TRUNCATED,
     SIGNATURE,
     Chunk,
     Head,
@@ -28,6 +28,7 @@ from mobility.can.formats.base import (
     make_rejects,
 )
 from mobility.can.formats.gz import is_gzip
+from mobility.compressed import open_input
 from mobility.errors import InputError
 
 
@@ -61,16 +62,91 @@ def _iter_mf4(path: Path, source: str, chunk_records: int) -> Iterator[Chunk]:
         st = mdf.header.start_time
         start = st.astimezone(_dt.UTC).replace(tzinfo=None) if st.tzinfo else st
         info = {"start_time_utc": start}
+        said = False
+        total = 0
         for gi, kind, n_records in _can_groups(mdf):
+            total += n_records
+            got, why = 0, None
             for off in range(0, n_records, chunk_records):
-                try:
-                    sig = mdf.get(kind, gi, record_offset=off, record_count=chunk_records, raw=False)
-                except Exception as e:
-                    raise InputError(path, f"cannot read MF4 group {gi} ({type(e).__name__}: {e})") from e
-                frames, rej = _records(sig, kind, gi, off, source)
-                yield frames, rej, info
+                want = min(chunk_records, n_records - off)
+                sig, why = _get_records(mdf, kind, gi, off, want)
+                if sig is not None and len(sig.timestamps):
+                    frames, rej = _records(sig, kind, gi, off, source)
+                    got += len(sig.timestamps)
+                    yield frames, rej, info
+                if why is not None or sig is None or len(sig.timestamps) < want:
+                    break
+            if got < n_records:  # the channel group says how many records it has: count the rest
+                msg = (f"group {gi}: {n_records - got} of its {n_records} records not in the file "
+                       f"(cut short{': ' + why if why else ''})")
+                said = True
+                yield (empty_frames(), make_rejects(source, range(got, n_records), [msg] * (n_records - got),
+                                                    R_TRUNCATED), {**info, "warning": f"{path.name}: {msg}"})
+        cut = None if said else _unfinished_cut(path, mdf)
+        if cut:
+            yield (empty_frames(), make_rejects(source, [total], [cut], R_TRUNCATED),
+                   {**info, "warning": f"{path.name}: {cut}"})
     finally:
         mdf.close()
+
+
+def _unfinished_cut(path: Path, mdf) -> str | None:
+    """Whether an *unfinalized* MDF (``UnFinMF``, as CANedge loggers write: the last data block's
+    length and the record counts are not stored) ends inside a record: asammdf then drops the
+    partial record silently. The raw records of each such data block are walked again by record id
+    (asammdf's own ``sort_data_block``); bytes left over are a record cut short. Records after the
+    cut cannot be counted (the file does not say how many there were). None when the file ends on a
+    record boundary, is finalized, or is gzip-compressed."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(8) != b"UnFinMF ":
+                return None
+            from asammdf.blocks.mdf_v4 import sort_data_block
+            from asammdf.blocks.utils import UINT8_uf, UINT16_uf, UINT32_uf, UINT64_uf
+
+            unpack = {1: UINT8_uf, 2: UINT16_uf, 4: UINT32_uf, 8: UINT64_uf}
+            size = path.stat().st_size
+            seen = set()
+            for g in mdf.groups:
+                dg = g.data_group
+                addr = dg.data_block_addr
+                if not addr or addr in seen or dg.record_id_len not in unpack or not g.record_size:
+                    continue
+                seen.add(addr)
+                f.seek(addr)
+                hdr = f.read(24)
+                if hdr[:4] != b"##DT" or int.from_bytes(hdr[8:16], "little") != 24:
+                    continue  # a block whose length was written: asammdf checks it
+                rem = sort_data_block(f.read(size - addr - 24), {i: [] for i in g.record_size},
+                                      g.record_size, dg.record_id_len, unpack[dg.record_id_len])
+                if rem:
+                    return (f"the file ends inside a record ({len(rem)} bytes of it at the end): cut short; "
+                            "the records after the cut are lost and cannot be counted (an unfinalized MDF "
+                            "does not store its record count)")
+    except Exception:  # noqa: BLE001 - a check that cannot be made says nothing
+        return None
+    return None
+
+
+def _get_records(mdf, kind: str, gi: int, off: int, want: int):
+    """(Signal of records ``off`` .. ``off + want``, None) - or, when asammdf cannot read them all
+    (a truncated file: the last data block is cut), the longest readable prefix (bisection) and why
+    the rest could not be read."""
+    try:
+        return mdf.get(kind, gi, record_offset=off, record_count=want, raw=False), None
+    except Exception as e:  # asammdf raises many kinds for a cut block
+        why = f"{type(e).__name__}: {str(e)[:200]}"
+    lo, hi, best = 0, want - 1, None
+    while lo <= hi:
+        mid = (lo + hi) // 2
+        if mid == 0:
+            break
+        try:
+            best = mdf.get(kind, gi, record_offset=off, record_count=mid, raw=False)
+            lo = mid + 1
+        except Exception:  # noqa: BLE001
+            hi = mid - 1
+    return best, why
 
 
 def _open_mdf(path: Path):
@@ -81,8 +157,14 @@ def _open_mdf(path: Path):
         raise InputError(path, "reading MF4 needs the asammdf package") from e
     err = None
     try:
-        src = io.BytesIO(gzip.decompress(path.read_bytes())) if is_gzip(path) else str(path)
+        if is_gzip(path):  # decompressed in memory, with the bound of mobility.compressed
+            with open_input(path) as f:
+                src = io.BytesIO(f.read())
+        else:
+            src = str(path)
         return MDF(src)
+    except InputError:
+        raise
     except Exception as e:  # asammdf raises many kinds
         err = f"{type(e).__name__}: {e}"
     _collect_quietly()  # asammdf's half-built MDF4 complains in __del__; drop it now, silently

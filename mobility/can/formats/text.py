@@ -11,7 +11,7 @@ from pathlib import Path
 
 import polars as pl
 
-from mobility.can.formats.base import Chunk
+from mobility.can.formats.base import R_TRUNCATED, Chunk, empty_frames, make_rejects
 from mobility.can.formats.gz import open_log
 from mobility.errors import InputError
 
@@ -31,8 +31,10 @@ def lines_frame(buf: bytes) -> pl.DataFrame:
     )
 
 
-def text_chunks(path: Path, chunk_bytes: int) -> Iterator[tuple[bytes, int]]:
-    """(chunk, first line number) pieces of a text file, cut at line ends."""
+def text_chunks(path: Path, chunk_bytes: int, notes: dict | None = None) -> Iterator[tuple[bytes, int]]:
+    """(chunk, first line number) pieces of a text file, cut at line ends. A truncated gzip stream
+    ends the text where it is cut; ``notes["truncated"]`` then says so and ``notes["next_line"]``
+    is the number the next line would have had."""
     line0 = 1
     tail = b""
     with open_log(path) as f:
@@ -42,6 +44,9 @@ def text_chunks(path: Path, chunk_bytes: int) -> Iterator[tuple[bytes, int]]:
             except (EOFError, zlib.error, gzip.BadGzipFile) as e:
                 raise InputError(path, f"truncated or corrupt gzip stream ({e})") from e
             if not block:
+                if notes is not None and getattr(f, "truncated", None):
+                    notes["truncated"] = f.truncated
+                    notes["next_line"] = line0 + (1 if tail else 0)
                 break
             block = tail + block
             cut = block.rfind(b"\n")
@@ -58,6 +63,10 @@ def text_chunks(path: Path, chunk_bytes: int) -> Iterator[tuple[bytes, int]]:
 def iter_text(path: Path, source: str, chunk_bytes: int, parse: Parser, info: dict | None = None) -> Iterator[Chunk]:
     """``parse`` applied to each chunk of lines of a text log; ``info`` goes with every chunk."""
     info = info if info is not None else {}
-    for buf, line0 in text_chunks(path, chunk_bytes):
+    notes: dict = {}
+    for buf, line0 in text_chunks(path, chunk_bytes, notes):
         fr, rj = parse(lines_frame(buf), line0, source)
         yield fr, rj, info
+    if notes.get("truncated"):  # said and counted: one reject where the text stops
+        yield (empty_frames(), make_rejects(source, [notes["next_line"]], [notes["truncated"]], R_TRUNCATED),
+               {**info, "warning": notes["truncated"]})
