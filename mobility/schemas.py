@@ -95,6 +95,7 @@ def X(name: str, dtype: pl.DataType, unit: str, description: str) -> Column:
 
 
 F64, I16, I32, I64, STR, BOOL = pl.Float64, pl.Int16, pl.Int32, pl.Int64, pl.String, pl.Boolean
+CAT = pl.Categorical  # repeated text (can_signals): dictionary-encoded in Parquet, VARCHAR in DuckDB
 
 _SOURCE_FILE = "path of the input file, relative to the mission folder"
 _REJECT_COLUMNS = (
@@ -189,12 +190,12 @@ SPECS_LIST: list[Table] = [
         (
             C("t_log_s", F64, "s", "the logger's clock (its own time base; `mission_info` says how it "
                                    "maps to UTC)"),
-            C("channel", STR, "", "bus / channel name as logged"),
+            C("channel", CAT, "", "bus / channel name as logged (Categorical: dictionary-encoded)"),
             C("frame_id", pl.UInt32, "", "CAN identifier (29-bit for extended frames)"),
-            C("message", STR, "", "message name (DBC, J1939 group or `OBD2`)"),
-            C("signal", STR, "", "signal name"),
+            C("message", CAT, "", "message name (DBC, J1939 group or `OBD2`; Categorical)"),
+            C("signal", CAT, "", "signal name (Categorical)"),
             C("value", F64, "", "physical value, in `unit`"),
-            C("unit", STR, "", "the signal's unit as defined (DBC / J1939 / OBD-II)"),
+            C("unit", CAT, "", "the signal's unit as defined (DBC / J1939 / OBD-II; Categorical)"),
         ),
         asset="can_signals",
     ),

@@ -29,6 +29,12 @@ A DBC message matched by PGN decodes frames of any source address; caveat: a non
 29-bit ids (e.g. a data logger's) could match foreign frames that share its PGN bits; pass
 ``j1939=False`` for such buses. Rejects carry ``source_file`` from a ``source_file`` column of
 the frames table when there is one.
+
+Streaming (issue 15): `Decoder` decodes a log chunk by chunk (``feed``), keeping what must cross
+chunk boundaries - open J1939 transport sessions, the id -> message matches, the counts - so a
+log of any length decodes in memory set by the chunk. `decode` is one ``feed`` + ``finish``.
+The ``can_signals`` columns ``channel``, ``message``, ``signal`` and ``unit`` are Categorical
+(dictionary-encoded in Parquet; equal by value to the strings).
 """
 from __future__ import annotations
 
@@ -36,12 +42,12 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cantools
 import numpy as np
 import polars as pl
 
 from mobility.can import j1939 as J
 from mobility.can import obd2 as O
+from mobility.can.dbc import database
 from mobility.errors import InputError
 from mobility.schemas import CAN_SIGNALS, REJECTS
 
@@ -56,14 +62,15 @@ class DecodeResult:
 CANTOOLS_SUFFIXES = (".dbc", ".kcd", ".sym", ".arxml", ".cdd")
 
 
-def load_dbcs(paths) -> list[cantools.database.Database]:
+def load_dbcs(paths) -> list:
     """Load CAN databases (DBC, or any format cantools reads); a cantools Database passes
     through. Raises `InputError` naming the file that cannot be loaded."""
     if isinstance(paths, (str, Path)):
         paths = [paths]
+    cdb = database()
     out = []
     for p in paths or []:
-        if isinstance(p, cantools.database.can.Database):
+        if isinstance(p, cdb.can.Database):
             out.append(p)
             continue
         p = Path(p)
@@ -76,14 +83,14 @@ def load_dbcs(paths) -> list[cantools.database.Database]:
         fmt = None if p.suffix.lower() in CANTOOLS_SUFFIXES else "dbc"
         for strict in (True, False):
             try:
-                db = cantools.database.load_file(str(p), database_format=fmt, strict=strict)
+                db = cdb.load_file(str(p), database_format=fmt, strict=strict)
                 break
             except Exception as e:  # cantools raises ParseError, UnsupportedDatabaseFormatError, ...
                 err = e
         if db is None:
             msg = str(err).splitlines()[0] if str(err) else type(err).__name__
             raise InputError(p, f"cannot load CAN database: {msg[:300]}")
-        if not isinstance(db, cantools.database.can.Database):
+        if not isinstance(db, cdb.can.Database):
             raise InputError(p, "not a CAN database (DBC/KCD/SYM/ARXML with CAN messages)")
         out.append(db)
     return out
@@ -219,32 +226,359 @@ def _same_layout(a, b) -> bool:
 
 # ------------------------------------------------------------------------------------- decode
 
-def _rows(base: pl.DataFrame, msg_name: str, sig, values: np.ndarray, null_mask: np.ndarray | None) -> pl.DataFrame:
-    v = pl.Series("value", values, dtype=pl.Float64)
-    if null_mask is not None and null_mask.any():
-        v = pl.when(pl.Series(null_mask)).then(None).otherwise(v)
-        v = pl.select(v.alias("value")).to_series()
-    return base.with_columns(
-        message=pl.lit(msg_name, pl.String), signal=pl.lit(sig.name, pl.String), value=v,
-        unit=pl.lit(sig.unit or None, pl.String),
-    )
+_FRAME_COLS = ("t_log_s", "channel", "frame_id", "is_extended", "dlc", "data", "line_no")
+_TP_PGNS = (J.TP_CM_PGN, J.TP_DT_PGN)
 
 
-def _decode_vectorised(m, sub: pl.DataFrame, mat: np.ndarray, na_rule: bool, only=None, name=None) -> list[pl.DataFrame]:
-    w = np.zeros((len(mat), 8), np.uint8)
-    w[:, : min(8, mat.shape[1])] = mat[:, :8]
-    w_le = w.view("<u8").ravel()
-    w_be = w.view(">u8").ravel().astype(np.uint64)
-    base = sub.select("t_log_s", "channel", "frame_id")
-    out = []
-    for sig in m.signals:
-        if only is not None and sig.name not in only:
-            continue
-        raw = _signal_raw(sig, w_le, w_be)
-        vals = _scale(sig, raw)
-        na = J.not_available(raw, sig.length) if (na_rule and not sig.is_float) else None
-        out.append(_rows(base, name or m.name, sig, vals, na))
-    return out
+def _empty_signals() -> pl.DataFrame:
+    return pl.DataFrame(schema=CAN_SIGNALS)
+
+
+def _empty_rejects() -> pl.DataFrame:
+    return pl.DataFrame(schema=REJECTS)
+
+
+def id_key(frame_id: int, is_extended: bool) -> str:
+    """The id as the stats and rejects name it: ``0x18FEF100x`` (extended) or ``0x343``."""
+    return f"0x{int(frame_id):X}{'x' if is_extended else ''}"
+
+
+def _raw_text(frame_id: pl.Series, data: pl.Series) -> pl.Expr:
+    """``ID#HEXDATA`` (at most 200 characters) of frames, as a rejects ``raw`` column."""
+    ids = frame_id.unique()
+    hexes = pl.Series([f"{x:X}" for x in ids.to_list()], dtype=pl.String)
+    hx = frame_id.replace_strict(ids, hexes, return_dtype=pl.String)
+    return pl.format("{}#{}", pl.lit(hx), pl.lit(data).bin.encode("hex").str.to_uppercase()).str.slice(0, 200)
+
+
+@dataclass
+class Block:
+    """Where one (message, signal) of a decoded chunk sits in its ``signals`` table."""
+
+    message: str
+    signal: str
+    unit: str | None
+    offset: int
+    length: int
+
+
+@dataclass
+class DecodedChunk:
+    """What `Decoder.feed` returns for one chunk of frames."""
+
+    signals: pl.DataFrame
+    rejects: pl.DataFrame
+    blocks: list[Block]
+
+
+class _Rows:
+    """The decoded values of one chunk, gathered as numpy pieces and made a table once."""
+
+    def __init__(self):
+        self.idx: list[np.ndarray] = []  # row of the chunk's frames table (virtual frames after the real ones)
+        self.val: list[np.ndarray] = []
+        self.na: list[np.ndarray | None] = []
+        self.names: list[tuple[str, str, str | None]] = []
+        self.tables: list[pl.DataFrame] = []  # cantools frame-by-frame results (CAN_SIGNALS columns)
+
+    def add(self, idx, values, na, message, signal, unit):
+        self.idx.append(idx)
+        self.val.append(values)
+        self.na.append(na)
+        self.names.append((message, signal, unit))
+
+    def table(self, t, channel: pl.Series, fid) -> tuple[pl.DataFrame, list[Block]]:
+        blocks: list[Block] = []
+        frames = []
+        if self.idx:
+            lens = np.array([len(i) for i in self.idx], dtype=np.int64)
+            rows = np.concatenate(self.idx)
+            values = np.concatenate(self.val)
+            value = pl.Series("value", values, dtype=pl.Float64)
+            if any(m is not None and m.any() for m in self.na):
+                na = np.concatenate([m if m is not None else np.zeros(len(i), bool) for m, i in zip(self.na, self.idx)])
+                value = pl.select(pl.when(pl.lit(pl.Series(na))).then(None).otherwise(pl.lit(value)).alias("value")).to_series()
+            names = list(dict.fromkeys(x for trio in self.names for x in trio if x is not None))
+            dic = pl.Series(names, dtype=pl.Categorical)
+            code = {x: i for i, x in enumerate(names)}
+            n_blocks = len(self.names)
+            mcode = np.repeat(np.array([code[m] for m, _s, _u in self.names], dtype=np.uint32), lens)
+            scode = np.repeat(np.array([code[s] for _m, s, _u in self.names], dtype=np.uint32), lens)
+            units = [u for _m, _s, u in self.names]
+            ucode = np.repeat(np.array([code[u] if u is not None else 0 for u in units], dtype=np.uint32), lens)
+            unit = dic.gather(ucode)
+            if any(u is None for u in units):
+                unit_null = np.repeat(np.array([u is None for u in units]), lens)
+                unit = pl.select(pl.when(pl.lit(pl.Series(unit_null))).then(None).otherwise(pl.lit(unit)).alias("unit")).to_series()
+            frames.append(pl.DataFrame([
+                pl.Series("t_log_s", t[rows], dtype=pl.Float64),
+                channel.gather(rows).alias("channel"),
+                pl.Series("frame_id", fid[rows], dtype=pl.UInt32),
+                dic.gather(mcode).alias("message"),
+                dic.gather(scode).alias("signal"),
+                value,
+                unit.alias("unit"),
+            ]))
+            off = 0
+            for k in range(n_blocks):
+                m, s, u = self.names[k]
+                blocks.append(Block(m, s, u, off, int(lens[k])))
+                off += int(lens[k])
+        else:
+            off = 0
+        for tb in self.tables:
+            if tb.height == 0:
+                continue
+            tb = tb.select([pl.col(c).cast(t_) for c, t_ in CAN_SIGNALS.items()])
+            # frame-by-frame results interleave the signals: one (message, signal) after the other
+            groups = tb.with_row_index("_i").group_by("message", "signal", maintain_order=True).agg("_i", pl.col("unit").first())
+            tb = tb[groups["_i"].explode().to_numpy()]
+            start = off
+            for m_, s_, gi, u in groups.iter_rows():
+                blocks.append(Block(str(m_), str(s_), None if u is None else str(u), start, len(gi)))
+                start += len(gi)
+            frames.append(tb)
+            off += tb.height
+        if not frames:
+            return _empty_signals(), []
+        out = frames[0] if len(frames) == 1 else pl.concat(frames, how="vertical")
+        return out, blocks
+
+
+class Decoder:
+    """Decode a CAN log chunk by chunk (see the module doc for matching and values).
+
+    ``feed(frames)`` decodes one frames table (`mobility.can.read_frames` schema; feed the chunks
+    of a log in time order) and returns its `DecodedChunk`: ``signals`` (CAN_SIGNALS rows, grouped
+    by message and signal, each group in frame order), ``rejects`` (frames shorter than their DBC
+    message, cantools errors, and with ``reject_undecoded`` every frame no DBC message, OBD-II PID
+    or J1939 transport session covers, one row each) and ``blocks`` (where each (message, signal)
+    sits in ``signals``). J1939 transport sessions that straddle chunks are completed. ``finish()``
+    returns the stats of everything fed (`decode` documents them).
+    """
+
+    def __init__(self, dbcs: Iterable = (), *, obd2: bool = True, j1939: bool = True,
+                 reject_undecoded: bool = False):
+        self.obd2 = obd2
+        self.j1939 = j1939
+        self.reject_undecoded = reject_undecoded
+        self.cat = _Catalog(list(dbcs or []), j1939)
+        self.tp = J.TpReassembler() if j1939 else None
+        self._match: dict[int, tuple[int, str]] = {}
+        self.per_id: dict[int, int] = {}  # key (id | ext << 32) -> frames
+        self.match_kinds: dict[str, str] = {}
+        self.n_frames = 0
+        self.decoded_frames = 0
+        self.tp_frames = 0
+        self.n_signals = 0
+        self.n_rejects = 0
+        self.obd2_stats: dict[str, int] = {}
+
+    # -- matching ---------------------------------------------------------------------------
+    def _msg_of(self, keys: np.ndarray) -> np.ndarray:
+        """Catalog message index (-1: none) of each unique key (id | ext << 32)."""
+        out = np.empty(len(keys), dtype=np.int64)
+        for j, k in enumerate(keys.tolist()):
+            hit = self._match.get(k)
+            if hit is None:
+                hit = self.cat.match(k & 0xFFFFFFFF, bool(k >> 32))
+                self._match[k] = hit
+            out[j] = hit[0]
+        return out
+
+    def _undecodable(self, fid: np.ndarray, ext: np.ndarray) -> np.ndarray:
+        """Of frames that no message matched: those not OBD-II responses and not TP frames."""
+        bad = ~(ext & np.isin(J.pgn_of(fid), _TP_PGNS))
+        if self.obd2:
+            bad &= ~O.is_obd2_response_id(fid, ext)
+        return bad
+
+    # -- one chunk ----------------------------------------------------------------------------
+    def feed(self, frames: pl.DataFrame, source: str | None = None) -> DecodedChunk:
+        if source is None:
+            source = str(frames["source_file"][0]) if "source_file" in frames.columns and frames.height else ""
+        if "line_no" not in frames.columns:
+            frames = frames.with_row_index("line_no", offset=self.n_frames).with_columns(pl.col("line_no").cast(pl.Int64))
+        frames = frames.select(_FRAME_COLS)
+        n = frames.height
+        self.n_frames += n
+        if n == 0:
+            return DecodedChunk(_empty_signals(), _empty_rejects(), [])
+        fid = frames["frame_id"].to_numpy()
+        ext = frames["is_extended"].to_numpy()
+        key = fid.astype(np.int64) | (ext.astype(np.int64) << 32)
+        ukeys, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+        umsg = self._msg_of(ukeys)
+        for k, c in zip(ukeys.tolist(), counts.tolist()):
+            self.per_id[k] = self.per_id.get(k, 0) + c
+        msg = umsg[inv]
+        tp = np.zeros(n, bool)
+        virtual = None
+        if self.j1939:
+            tp = ext & np.isin(J.pgn_of(fid), _TP_PGNS)
+            self.tp_frames += int(tp.sum())
+            if tp.any():
+                virtual = self.tp.feed(frames)
+        parts = [(frames, msg, False)]
+        if virtual is not None and virtual.height:
+            vfid = virtual["frame_id"].to_numpy()
+            vkey = vfid.astype(np.int64) | (np.int64(1) << 32)
+            vu, vinv = np.unique(vkey, return_inverse=True)
+            parts.append((virtual, self._msg_of(vu)[vinv], True))
+        rows = _Rows()
+        rejects: list[pl.DataFrame] = []
+        offset = 0
+        ts, chans, fids = [], [], []
+        for part, pmsg, is_virtual in parts:
+            self._decode_part(part, pmsg, is_virtual, tp if not is_virtual else None, offset, rows, rejects, source)
+            ts.append(part["t_log_s"].to_numpy())
+            chans.append(part["channel"])
+            fids.append(part["frame_id"].to_numpy())
+            offset += part.height
+        t_all = ts[0] if len(ts) == 1 else np.concatenate(ts)
+        fid_all = fids[0] if len(fids) == 1 else np.concatenate(fids)
+        chan_all = (chans[0] if len(chans) == 1 else pl.concat(chans)).cast(pl.Categorical)
+        signals, blocks = rows.table(t_all, chan_all, fid_all)
+        if self.reject_undecoded:
+            und = (msg < 0) & self._undecodable(fid, ext)
+            if und.any():
+                rejects.append(self._undecoded_rejects(frames.filter(pl.Series(und)), source))
+        rej = pl.concat([r.select([pl.col(c).cast(t) for c, t in REJECTS.items()]) for r in rejects]) \
+            if rejects else _empty_rejects()
+        self.n_signals += signals.height
+        self.n_rejects += rej.height
+        return DecodedChunk(signals, rej, blocks)
+
+    def _decode_part(self, part: pl.DataFrame, pmsg: np.ndarray, is_virtual: bool, tp: np.ndarray | None,
+                     offset: int, rows: _Rows, rejects: list, source: str) -> None:
+        """Decode the frames of one part (real frames, or the chunk's virtual TP frames)."""
+        j1939 = self.j1939
+        matched = pmsg >= 0
+        if matched.any():
+            order = np.flatnonzero(matched)
+            order = order[np.argsort(pmsg[order], kind="stable")]
+            ks = pmsg[order]
+            cuts = np.flatnonzero(np.diff(ks)) + 1
+            groups = np.split(order, cuts)
+            data = part["data"]
+            mat_all, len_all = payload_matrix(data, 8)
+            for idx in groups:
+                k = int(pmsg[idx[0]])
+                m = self.cat.msgs[k]
+                kind = self._kind(part, idx[0], is_virtual)
+                self.match_kinds[m.name] = kind
+                na_rule = j1939 and (self.cat.j1939_flag[k] or kind in ("pgn", "builtin"))
+                length = m.length
+                lengths = len_all[idx]
+                if not is_virtual:
+                    short = lengths < length
+                    if short.any():
+                        bad = part[idx[short]]
+                        rejects.append(bad.select(
+                            source_file=pl.lit(source, pl.String), line_no="line_no",
+                            raw=_raw_text(bad["frame_id"], bad["data"]),
+                            reason=pl.format("{}: wrong data size: {} instead of {} bytes", pl.lit(m.name),
+                                             pl.col("dlc"), pl.lit(length)),
+                        ))
+                        idx = idx[~short]
+                        if idx.size == 0:
+                            continue
+                n_tp = int(tp[idx].sum()) if tp is not None else 0
+                vectorised = length <= 8 and not m.is_multiplexed() and not getattr(m, "is_container", False)
+                if vectorised:
+                    self._vectorised(m, mat_all[idx], idx + offset, na_rule, rows)
+                    self.decoded_frames += idx.size - n_tp
+                else:
+                    sub = part[idx].with_columns(tp_virtual=pl.lit(is_virtual))
+                    df, rj = _decode_per_frame(m, sub, na_rule, source)
+                    rows.tables.append(df)
+                    if rj is not None:
+                        rejects.append(rj)
+                    self.decoded_frames += idx.size - n_tp - (rj.height if rj is not None else 0)
+                if k in self.cat.supplement:  # built-in J1939 signals the user's message does not define
+                    bm, extra = self.cat.supplement[k]
+                    if bm.length <= 8:
+                        self._vectorised(bm, mat_all[idx], idx + offset, True, rows, only=set(extra), name=m.name)
+                    else:
+                        sub = part[idx].with_columns(tp_virtual=pl.lit(is_virtual))
+                        df, _rj = _decode_per_frame(bm, sub, True, source, only=set(extra), name=m.name)
+                        rows.tables.append(df)
+        if self.obd2:
+            cand = np.flatnonzero(~matched)
+            if cand.size:
+                pf = part["frame_id"].to_numpy()[cand]
+                pe = part["is_extended"].to_numpy()[cand]
+                cand = cand[O.is_obd2_response_id(pf, pe)]
+            if cand.size:
+                sub = part[cand]
+                mat, lengths = payload_matrix(sub["data"], 8)
+                df, ost, dec = O.decode_obd2(
+                    sub["t_log_s"].to_numpy(), sub["channel"].cast(pl.String).to_numpy(), sub["frame_id"].to_numpy(),
+                    mat, lengths)
+                for kk, v in ost.items():
+                    self.obd2_stats[kk] = self.obd2_stats.get(kk, 0) + int(v)
+                self.decoded_frames += int(dec.sum())
+                if df is not None:
+                    rows.tables.append(df)
+
+    def _kind(self, part, i, is_virtual) -> str:
+        f = int(part["frame_id"][int(i)])
+        e = True if is_virtual else bool(part["is_extended"][int(i)])
+        return self._match[f | (int(e) << 32)][1]
+
+    @staticmethod
+    def _vectorised(m, mat: np.ndarray, rows_idx: np.ndarray, na_rule: bool, rows: _Rows, only=None, name=None):
+        w = np.ascontiguousarray(mat[:, :8]) if mat.shape[1] != 8 or not mat.flags.c_contiguous else mat
+        w_le = w.view("<u8").ravel()
+        w_be = w.view(">u8").ravel().astype(np.uint64)
+        for sig in m.signals:
+            if only is not None and sig.name not in only:
+                continue
+            raw = _signal_raw(sig, w_le, w_be)
+            vals = _scale(sig, raw)
+            na = J.not_available(raw, sig.length) if (na_rule and not sig.is_float) else None
+            rows.add(rows_idx, vals, na, name or m.name, sig.name, sig.unit or None)
+
+    def _undecoded_rejects(self, bad: pl.DataFrame, source: str) -> pl.DataFrame:
+        ids = bad.select("frame_id", "is_extended").unique()
+        keys = ids.with_columns(
+            _k=pl.Series([id_key(f, e) for f, e in ids.iter_rows()], dtype=pl.String))
+        g = bad.join(keys, on=["frame_id", "is_extended"], how="left", maintain_order="left")
+        return g.select(
+            source_file=pl.lit(source, pl.String),
+            line_no=pl.col("line_no").cast(pl.Int64),
+            raw=_raw_text(g["frame_id"], g["data"]),
+            reason=pl.format("not decoded: no DBC message for id {}", pl.col("_k")),
+        )
+
+    # -- the end ------------------------------------------------------------------------------
+    def finish(self) -> dict:
+        """Stats of every frame fed (see `decode`)."""
+        stats: dict = {"n_frames": self.n_frames}
+        if self.n_frames == 0:
+            stats.update(n_decoded_frames=0, coverage=None, frames_per_id={}, undecoded_ids={})
+            return stats
+        if self.tp is not None:
+            stats.update(self.tp.finish())
+        stats.update(self.obd2_stats)
+        keys = sorted(self.per_id, key=lambda k: (k & 0xFFFFFFFF, k >> 32))
+        stats["frames_per_id"] = {id_key(k & 0xFFFFFFFF, k >> 32): self.per_id[k] for k in keys}
+        und = {}
+        for k in keys:
+            f, e = k & 0xFFFFFFFF, bool(k >> 32)
+            if self._match[k][0] >= 0:
+                continue
+            if not self._undecodable(np.array([f], dtype=np.uint32), np.array([e]))[0]:
+                continue
+            und[id_key(f, e)] = self.per_id[k]
+        stats["undecoded_ids"] = und
+        stats["n_decoded_frames"] = int(self.decoded_frames)
+        stats["n_transport_frames"] = int(self.tp_frames)
+        stats["coverage"] = (self.decoded_frames + self.tp_frames) / self.n_frames
+        stats["messages"] = dict(self.match_kinds)
+        stats["signals"] = int(self.n_signals)
+        stats["rejects"] = int(self.n_rejects)
+        return stats
 
 
 def _decode_per_frame(m, sub: pl.DataFrame, na_rule: bool, source: str, only=None, name=None):
@@ -283,12 +617,9 @@ def _decode_per_frame(m, sub: pl.DataFrame, na_rule: bool, source: str, only=Non
     return df, rj
 
 
-def _empty_signals() -> pl.DataFrame:
-    return pl.DataFrame(schema=CAN_SIGNALS)
-
-
 def decode(frames: pl.DataFrame, dbcs: Iterable = (), *, obd2: bool = True, j1939: bool = True) -> DecodeResult:
-    """Decode a frames table (`mobility.can.read_frames`) to ``can_signals`` rows.
+    """Decode a frames table (`mobility.can.read_frames`) to ``can_signals`` rows (one
+    `Decoder` ``feed``).
 
     Returns signals (schema CAN_SIGNALS; rows grouped by message and signal, each group in frame
     order - sort by t_log_s if you need one time line; grouping keeps the decode fast and the
@@ -297,122 +628,6 @@ def decode(frames: pl.DataFrame, dbcs: Iterable = (), *, obd2: bool = True, j193
     OBD-II counts, match kinds per message) and rejects (frames whose DLC is shorter than the
     DBC message's, multiplexer values not in the DBC, ...).
     """
-    dbcs = list(dbcs or [])
-    if "line_no" not in frames.columns:
-        frames = frames.with_row_index("line_no").with_columns(pl.col("line_no").cast(pl.Int64))
-    source = ""
-    if "source_file" in frames.columns and frames.height:
-        source = str(frames["source_file"][0])
-    frames = frames.select("t_log_s", "channel", "frame_id", "is_extended", "dlc", "data", "line_no")
-    n_frames = frames.height
-    stats: dict = {"n_frames": n_frames}
-    if n_frames == 0:
-        stats.update(n_decoded_frames=0, coverage=None, frames_per_id={}, undecoded_ids={})
-        return DecodeResult(_empty_signals(), stats)
-
-    tp_virtual = frames.clear()
-    tp_ids = np.zeros(n_frames, bool)
-    if j1939:
-        tp_virtual, tpst = J.reassemble_tp(frames)
-        stats.update(tpst)
-        fid = frames["frame_id"].to_numpy()
-        pg = J.pgn_of(fid)
-        tp_ids = frames["is_extended"].to_numpy() & np.isin(pg, (J.TP_CM_PGN, J.TP_DT_PGN))
-    cat = _Catalog(dbcs, j1939)
-
-    ids = frames.group_by("frame_id", "is_extended").len()
-    keys = []
-    for fid, ext, _n in ids.iter_rows():
-        k, kind = cat.match(int(fid), bool(ext))
-        keys.append((fid, ext, k, kind))
-    keymap = pl.DataFrame(keys, schema={"frame_id": pl.UInt32, "is_extended": pl.Boolean, "msg": pl.Int64,
-                                        "kind": pl.String}, orient="row")
-    work = frames.with_columns(tp=pl.Series(tp_ids), tp_virtual=pl.lit(False))
-    if tp_virtual.height:
-        vkeys = [(int(f), True) for f in tp_virtual["frame_id"].unique().to_list()]
-        extra = [(f, e, *cat.match(f, e)) for f, e in vkeys]
-        keymap = pl.concat([keymap, pl.DataFrame(extra, schema=keymap.schema, orient="row")]).unique(
-            ["frame_id", "is_extended"], keep="first")
-        work = pl.concat([work, tp_virtual.with_columns(tp=pl.lit(False), tp_virtual=pl.lit(True))])
-    work = work.join(keymap, on=["frame_id", "is_extended"], how="left", maintain_order="left")
-
-    parts: list[pl.DataFrame] = []
-    rejects: list[pl.DataFrame] = []
-    decoded_mask_rows = 0
-    match_kinds: dict[str, str] = {}
-    by_msg = work.filter(pl.col("msg") >= 0).partition_by("msg", as_dict=True)
-    for (k,), sub in by_msg.items():
-        m = cat.msgs[k]
-        kind = sub["kind"][0]
-        match_kinds[m.name] = kind
-        na_rule = j1939 and (cat.j1939_flag[k] or kind in ("pgn", "builtin"))
-        length = m.length
-        mat, lengths = payload_matrix(sub["data"], max(8, length))
-        short = (lengths < length) & ~sub["tp_virtual"].to_numpy()
-        if short.any():
-            bad = sub.filter(pl.Series(short))
-            rejects.append(bad.select(
-                source_file=pl.lit(source), line_no="line_no",
-                raw=pl.format("{}#{}", pl.col("frame_id").cast(pl.Int64).map_elements(lambda x: f"{x:X}", return_dtype=pl.String),
-                              pl.col("data").bin.encode("hex").str.to_uppercase()).str.slice(0, 200),
-                reason=pl.format("{}: wrong data size: {} instead of {} bytes", pl.lit(m.name), pl.col("dlc"), pl.lit(length)),
-            ))
-            sub = sub.filter(pl.Series(~short))
-            mat = mat[~short]
-        if sub.height == 0:
-            continue
-        if length <= 8 and not m.is_multiplexed() and not getattr(m, "is_container", False):
-            parts.extend(_decode_vectorised(m, sub, mat, na_rule))
-            decoded_mask_rows += sub.filter(~pl.col("tp")).height
-        else:
-            df, rj = _decode_per_frame(m, sub, na_rule, source)
-            parts.append(df)
-            if rj is not None:
-                rejects.append(rj)
-            decoded_mask_rows += sub.filter(~pl.col("tp")).height - (rj.height if rj is not None else 0)
-        if k in cat.supplement:  # built-in J1939 signals the user's message does not define
-            bm, extra = cat.supplement[k]
-            if bm.length <= 8:
-                parts.extend(_decode_vectorised(bm, sub, mat, True, only=set(extra), name=m.name))
-            else:
-                df, _rj = _decode_per_frame(bm, sub, True, source, only=set(extra), name=m.name)
-                parts.append(df)
-
-    if obd2:
-        cand = work.filter(pl.col("msg") < 0)
-        if cand.height:
-            isobd = O.is_obd2_response_id(cand["frame_id"].to_numpy(), cand["is_extended"].to_numpy())
-            cand = cand.filter(pl.Series(isobd))
-        if cand.height:
-            mat, lengths = payload_matrix(cand["data"], 8)
-            df, ost, dec = O.decode_obd2(
-                cand["t_log_s"].to_numpy(), cand["channel"].to_numpy(), cand["frame_id"].to_numpy(), mat, lengths)
-            stats.update(ost)
-            decoded_mask_rows += int(dec.sum())
-            if df is not None:
-                parts.append(df)
-
-    cols = list(CAN_SIGNALS)
-    signals = pl.concat([p.select(cols) for p in parts]) if parts else _empty_signals()
-    if dict(signals.schema) != CAN_SIGNALS:
-        signals = signals.select([pl.col(c).cast(t) for c, t in CAN_SIGNALS.items()])
-
-    real = work.head(n_frames)  # the original frames (virtual TP rows follow)
-    per_id = real.group_by("frame_id", "is_extended", "msg").len().sort("frame_id")
-    stats["frames_per_id"] = {f"0x{f:X}{'x' if e else ''}": n for f, e, _m, n in per_id.iter_rows()}
-    und = per_id.filter(pl.col("msg") < 0)
-    if obd2:
-        und = und.filter(~pl.Series(O.is_obd2_response_id(und["frame_id"].to_numpy(), und["is_extended"].to_numpy())))
-    tp_frames = int(tp_ids.sum())
-    stats["undecoded_ids"] = {
-        f"0x{f:X}{'x' if e else ''}": n for f, e, _m, n in und.iter_rows()
-        if not (e and J.pgn_of(int(f)) in (J.TP_CM_PGN, J.TP_DT_PGN))
-    }
-    stats["n_decoded_frames"] = int(decoded_mask_rows)
-    stats["n_transport_frames"] = tp_frames
-    stats["coverage"] = (decoded_mask_rows + tp_frames) / n_frames
-    stats["messages"] = match_kinds
-    stats["signals"] = signals.height
-    rej = pl.concat(rejects).select([pl.col(c).cast(t) for c, t in REJECTS.items()]) if rejects else pl.DataFrame(schema=REJECTS)
-    stats["rejects"] = rej.height
-    return DecodeResult(signals, stats, rej)
+    dec = Decoder(dbcs, obd2=obd2, j1939=j1939)
+    out = dec.feed(frames)
+    return DecodeResult(out.signals, dec.finish(), out.rejects)

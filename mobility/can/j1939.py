@@ -9,7 +9,6 @@ written for source address 0xFE decodes frames sent by 0x00.
 """
 from __future__ import annotations
 
-import cantools
 import numpy as np
 import polars as pl
 
@@ -28,7 +27,7 @@ def pgn_of(frame_id):
     return out if out.ndim else int(out)
 
 
-def is_j1939_db(db: cantools.database.Database) -> bool:
+def is_j1939_db(db) -> bool:
     """A DBC declares itself J1939 by ``BA_ "ProtocolType" "J1939"`` or ``VFrameFormat J1939PG``."""
     try:
         attrs = db.dbc.attributes if db.dbc else {}
@@ -72,77 +71,100 @@ def not_available(raw: np.ndarray, length: int) -> np.ndarray | None:
     return None
 
 
-def reassemble_tp(frames: pl.DataFrame) -> tuple[pl.DataFrame, dict]:
-    """Reassemble J1939 transport-protocol sessions (BAM broadcast and RTS/CTS connection mode).
+class TpReassembler:
+    """J1939 transport-protocol sessions (BAM broadcast and RTS/CTS connection mode), reassembled
+    over a stream of frames chunks: a session that starts in one chunk and ends in a later one (or
+    in the next file of a split log) is completed, because the open sessions are kept between
+    `feed` calls. Feed chunks in time order; `finish` counts what is still open as incomplete.
 
     TP.CM (PGN 0xEC00) announces size (bytes 1-2), packet count (byte 3) and the carried PGN
     (bytes 5-7); TP.DT (PGN 0xEB00) packets carry a sequence number (byte 0) and 7 data bytes.
     A session is keyed by (channel, source address, destination address). A completed session
     becomes one virtual frame: id = priority 6 | PGN | SA (PDU1: PGN | DA << 8 | SA), data = the
     announced number of bytes, time = the last packet's. Incomplete sessions are counted in
-    stats["tp_incomplete"]. This loop runs in Python over TP frames only (low rate).
+    stats["tp_incomplete"]. The loop runs in Python over TP frames only (low rate).
     """
-    fid = frames["frame_id"].to_numpy()
-    ext = frames["is_extended"].to_numpy()
-    pgn = pgn_of(fid)
-    is_cm = ext & (pgn == TP_CM_PGN)
-    is_dt = ext & (pgn == TP_DT_PGN)
-    sel = np.flatnonzero(is_cm | is_dt)
-    stats = {"n_tp_frames": int(sel.size), "tp_sessions": 0, "tp_incomplete": 0}
-    empty = frames.clear()
-    if sel.size == 0:
-        return empty, stats
-    sub = frames[sel]
-    ts = sub["t_log_s"].to_list()
-    chs = sub["channel"].to_list()
-    ids = sub["frame_id"].to_list()
-    datas = sub["data"].to_list()
-    lines = sub["line_no"].to_list()
-    cm_flags = is_cm[sel].tolist()
-    sessions: dict = {}
-    out = {k: [] for k in ("t_log_s", "channel", "frame_id", "is_extended", "dlc", "data", "line_no")}
-    for t, ch, i, d, ln, cm in zip(ts, chs, ids, datas, lines, cm_flags):
-        sa = i & 0xFF
-        da = (i >> 8) & 0xFF
-        key = (ch, sa, da)
-        if cm:
-            if len(d) < 8:
-                continue
-            ctrl = d[0]
-            if ctrl in (TP_CM_BAM, TP_CM_RTS):
-                if key in sessions:
+
+    def __init__(self):
+        self.sessions: dict = {}
+        self.stats = {"n_tp_frames": 0, "tp_sessions": 0, "tp_incomplete": 0}
+
+    def feed(self, frames: pl.DataFrame) -> pl.DataFrame:
+        """The virtual frames of the sessions completed in this chunk (``frames``' schema)."""
+        fid = frames["frame_id"].to_numpy()
+        ext = frames["is_extended"].to_numpy()
+        pgn = pgn_of(fid)
+        is_cm = ext & (pgn == TP_CM_PGN)
+        is_dt = ext & (pgn == TP_DT_PGN)
+        sel = np.flatnonzero(is_cm | is_dt)
+        stats = self.stats
+        stats["n_tp_frames"] += int(sel.size)
+        if sel.size == 0:
+            return frames.clear()
+        sub = frames[sel]
+        ts = sub["t_log_s"].to_list()
+        chs = sub["channel"].to_list()
+        ids = sub["frame_id"].to_list()
+        datas = sub["data"].to_list()
+        lines = sub["line_no"].to_list()
+        cm_flags = is_cm[sel].tolist()
+        sessions = self.sessions
+        out = {k: [] for k in ("t_log_s", "channel", "frame_id", "is_extended", "dlc", "data", "line_no")}
+        for t, ch, i, d, ln, cm in zip(ts, chs, ids, datas, lines, cm_flags):
+            sa = i & 0xFF
+            da = (i >> 8) & 0xFF
+            key = (ch, sa, da)
+            if cm:
+                if len(d) < 8:
+                    continue
+                ctrl = d[0]
+                if ctrl in (TP_CM_BAM, TP_CM_RTS):
+                    if key in sessions:
+                        stats["tp_incomplete"] += 1
+                    size = d[1] | (d[2] << 8)
+                    npk = d[3]
+                    carried = d[5] | (d[6] << 8) | (d[7] << 16)
+                    sessions[key] = {"size": size, "n": npk, "pgn": carried, "buf": {}, "ln": ln}
+                elif ctrl == 255 and key in sessions:  # connection abort
+                    del sessions[key]
                     stats["tp_incomplete"] += 1
-                size = d[1] | (d[2] << 8)
-                npk = d[3]
-                carried = d[5] | (d[6] << 8) | (d[7] << 16)
-                sessions[key] = {"size": size, "n": npk, "pgn": carried, "buf": {}, "ln": ln}
-            elif ctrl == 255 and key in sessions:  # connection abort
+                continue
+            s = sessions.get(key)
+            if s is None or len(d) < 1:
+                continue
+            seq = d[0]
+            s["buf"][seq] = bytes(d[1:8])
+            if len(s["buf"]) >= s["n"] and all(k in s["buf"] for k in range(1, s["n"] + 1)):
+                payload = b"".join(s["buf"][k] for k in range(1, s["n"] + 1))[: s["size"]]
+                p = s["pgn"]
+                if ((p >> 8) & 0xFF) < 240:
+                    p = (p & 0x3FF00) | da
+                out["t_log_s"].append(t)
+                out["channel"].append(ch)
+                out["frame_id"].append((6 << 26) | (p << 8) | sa)
+                out["is_extended"].append(True)
+                out["dlc"].append(min(len(payload), 255))
+                out["data"].append(payload)
+                out["line_no"].append(s["ln"])
+                stats["tp_sessions"] += 1
                 del sessions[key]
-                stats["tp_incomplete"] += 1
-            continue
-        s = sessions.get(key)
-        if s is None or len(d) < 1:
-            continue
-        seq = d[0]
-        s["buf"][seq] = bytes(d[1:8])
-        if len(s["buf"]) >= s["n"] and all(k in s["buf"] for k in range(1, s["n"] + 1)):
-            payload = b"".join(s["buf"][k] for k in range(1, s["n"] + 1))[: s["size"]]
-            p = s["pgn"]
-            if ((p >> 8) & 0xFF) < 240:
-                p = (p & 0x3FF00) | da
-            out["t_log_s"].append(t)
-            out["channel"].append(ch)
-            out["frame_id"].append((6 << 26) | (p << 8) | sa)
-            out["is_extended"].append(True)
-            out["dlc"].append(min(len(payload), 255))
-            out["data"].append(payload)
-            out["line_no"].append(s["ln"])
-            stats["tp_sessions"] += 1
-            del sessions[key]
-    stats["tp_incomplete"] += len(sessions)
-    if not out["t_log_s"]:
-        return empty, stats
-    return pl.DataFrame(out, schema=frames.schema), stats
+        if not out["t_log_s"]:
+            return frames.clear()
+        return pl.DataFrame(out, schema=frames.schema)
+
+    def finish(self) -> dict:
+        """The stats (n_tp_frames, tp_sessions, tp_incomplete), counting sessions left open."""
+        self.stats["tp_incomplete"] += len(self.sessions)
+        self.sessions = {}
+        return dict(self.stats)
+
+
+def reassemble_tp(frames: pl.DataFrame) -> tuple[pl.DataFrame, dict]:
+    """Reassemble the J1939 transport sessions of one frames table (`TpReassembler` on one
+    chunk): the virtual frames and the stats (n_tp_frames, tp_sessions, tp_incomplete)."""
+    tp = TpReassembler()
+    virtual = tp.feed(frames)
+    return virtual, tp.finish()
 
 
 #: Built-in parameter groups (SAE J1939-71 layouts; names as in CSS Electronics' J1939 DBC),
@@ -205,13 +227,15 @@ BA_DEF_DEF_ "ProtocolType" "";
 BA_ "ProtocolType" "J1939";
 """
 
-_builtin: cantools.database.Database | None = None
+_builtin = None
 
 
-def builtin_db() -> cantools.database.Database:
+def builtin_db():
     """The built-in J1939 parameter groups (EEC1, EEC2, ETC2, CCVS1, LFE1, HRW, EC1) as a cantools
     database, so they decode through the same path as user DBCs (and compare with cantools)."""
     global _builtin
     if _builtin is None:
-        _builtin = cantools.database.load_string(BUILTIN_DBC, database_format="dbc")
+        from mobility.can.dbc import database
+
+        _builtin = database().load_string(BUILTIN_DBC, database_format="dbc")
     return _builtin

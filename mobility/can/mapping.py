@@ -30,7 +30,9 @@ In automatic mode a % torque without any reference torque is left out (no error)
 from __future__ import annotations
 
 import difflib
+import re
 
+import numpy as np
 import polars as pl
 
 from mobility.can import j1939 as J
@@ -61,8 +63,126 @@ _AUTO_WHEELS = [("HRW", s) for s in ("FrontAxleLeftWheelSpeed", "FrontAxleRightW
                                      "RearAxleLeftWheelSpeed", "RearAxleRightWheelSpeed")]
 
 
-def _known_names(signals: pl.DataFrame, dbcs) -> dict[str, str | None]:
-    """'Message.Signal' -> unit, from the decoded table, the DBCs, built-ins and OBD-II."""
+_REF_TORQUE = re.compile(r"(?i)ReferenceTorque|RefTorque|ReferenceEngineTorque")
+
+
+class SignalIndex:
+    """Decoded signals split by "Message.Signal" once: what `model_inputs` and `gnss_time_pairs`
+    read, without scanning the long ``can_signals`` table once per mapped signal.
+
+    Built from a whole table (`from_table`) or chunk by chunk while a log is decoded (`add`, with
+    the chunk's blocks from `mobility.can.decoder.Decoder`); ``keep(message, signal)`` says which
+    signals' samples are kept (all when None); the names of every decoded signal are always known.
+    """
+
+    def __init__(self, keep=None):
+        self.keep = keep
+        self.decoded: set[str] = set()
+        self.units: dict[str, str | None] = {}  # first non-null unit of rows with a value
+        self.any_unit: dict[str, str | None] = {}
+        self._t: dict[str, list[np.ndarray]] = {}
+        self._v: dict[str, list[np.ndarray]] = {}
+        self._ref: list[np.ndarray] = []
+        self._gnss: list[pl.DataFrame] = []
+        self.rows = 0
+
+    @classmethod
+    def from_table(cls, signals: pl.DataFrame, keep=None) -> SignalIndex:
+        idx = cls(keep)
+        if signals.height == 0:
+            return idx
+        part = signals.with_row_index("_i").group_by("message", "signal", "unit", maintain_order=True).agg(
+            pl.col("_i").first().alias("first"), pl.len().alias("n"), pl.col("_i"))
+        # contiguous blocks in table order: gather each (message, signal, unit) group's rows once
+        order = part["_i"].explode().to_numpy()
+        table = signals[order]
+        off = 0
+        blocks = []
+        for m, s, u, _f, n, _ in part.iter_rows():
+            blocks.append((str(m), str(s), None if u is None else str(u), off, int(n)))
+            off += int(n)
+        idx.add(table, blocks)
+        return idx
+
+    def add(self, signals: pl.DataFrame, blocks) -> None:
+        """Take one decoded chunk: ``blocks`` are (message, signal, unit, offset, length) rows of
+        ``signals`` (or `Block` objects)."""
+        self.rows += signals.height
+        for b in blocks:
+            m, s, u, off, n = (b.message, b.signal, b.unit, b.offset, b.length) if hasattr(b, "message") else b
+            if n == 0:
+                continue
+            full = f"{m}.{s}"
+            self.decoded.add(full)
+            self.any_unit[full] = u
+            ref = _REF_TORQUE.search(s) is not None
+            gnss = m.lower() == "gnss_time" and s in ("Epoch", "TimeValid")
+            keep = self.keep is None or self.keep(m, s)
+            if not (ref or gnss or keep):
+                continue
+            sl = signals.slice(off, n)
+            v = sl["value"]
+            has = v.is_not_null()
+            if gnss:
+                self._gnss.append(sl.select("t_log_s", "frame_id", pl.col("channel").cast(pl.String), "signal", "value"))
+            if not has.any():
+                continue
+            if has.all():
+                tv, vv = sl["t_log_s"].to_numpy(), v.to_numpy()
+            else:
+                tv, vv = sl["t_log_s"].filter(has).to_numpy(), v.filter(has).to_numpy()
+            if ref:
+                self._ref.append(vv[vv > 0])
+            if keep:
+                self._t.setdefault(full, []).append(tv)
+                self._v.setdefault(full, []).append(vv)
+                if u is not None and self.units.get(full) is None:
+                    self.units[full] = u
+
+    @property
+    def height(self) -> int:
+        return self.rows
+
+    def series(self, full: str) -> pl.DataFrame:
+        """(t_log_s, value) of one signal's rows with a value, in decode order."""
+        ts, vs = self._t.get(full), self._v.get(full)
+        if not ts:
+            return pl.DataFrame(schema={"t_log_s": pl.Float64, "value": pl.Float64})
+        return pl.DataFrame({"t_log_s": np.concatenate(ts), "value": np.concatenate(vs)},
+                            schema={"t_log_s": pl.Float64, "value": pl.Float64})
+
+    def reference_torque(self) -> float | None:
+        """Median of decoded reference-torque values > 0 (J1939 EC1 SPN 544, OBD-II PID 0x63)."""
+        vals = np.concatenate(self._ref) if self._ref else np.zeros(0)
+        return float(np.median(vals)) if vals.size else None
+
+    def gnss_rows(self) -> pl.DataFrame:
+        if not self._gnss:
+            return pl.DataFrame(schema={"t_log_s": pl.Float64, "frame_id": pl.UInt32, "channel": pl.String,
+                                        "signal": pl.String, "value": pl.Float64})
+        return pl.concat([g.with_columns(pl.col("signal").cast(pl.String)) for g in self._gnss])
+
+
+def wanted(can_cfg: dict | None):
+    """``keep(message, signal)`` for `SignalIndex`: the signals a ``[can]`` mapping (or the
+    automatic mapping) can resolve to, matched by signal name (a bare name may be any message's)."""
+    can_cfg = dict(can_cfg or {})
+    names: set[str] = set()
+    if any(k in can_cfg for k in MAPPING_KEYS):
+        for k in MAPPING_KEYS:
+            v = can_cfg.get(k)
+            for x in ([v] if isinstance(v, str) else v if isinstance(v, list) else []):
+                names.add(str(x).lstrip("!").split(".", 1)[-1])
+    else:
+        for cands in AUTO.values():
+            for _m, sig in cands:
+                names.add(sig.lstrip("!"))
+        names.update(s for _m, s in _AUTO_WHEELS)
+    return lambda message, signal: signal in names
+
+
+def _known_names(index: SignalIndex, dbcs) -> dict[str, str | None]:
+    """'Message.Signal' -> unit, from the decoded signals, the DBCs, built-ins and OBD-II."""
     names: dict[str, str | None] = {}
     for db in list(dbcs or []) + [J.builtin_db()]:
         for m in db.messages:
@@ -71,9 +191,8 @@ def _known_names(signals: pl.DataFrame, dbcs) -> dict[str, str | None]:
     for pid in O.PIDS.values():
         for name, unit, _n, _f in pid:
             names.setdefault(f"OBD2.{name}", unit or None)
-    if signals.height:
-        for msg, sig, unit in signals.select("message", "signal", "unit").unique().iter_rows():
-            names[f"{msg}.{sig}"] = unit
+    for full in index.decoded:
+        names[full] = index.any_unit.get(full)
     return names
 
 
@@ -94,26 +213,10 @@ def _resolve(name: str, known: dict[str, str | None], decoded: set[str]) -> str:
     raise InputError(_WHERE, f"unknown CAN signal {name!r} (not in the DBCs or decoded signals){hint}")
 
 
-def _series(signals: pl.DataFrame, full: str) -> pl.DataFrame:
-    msg, sig = full.split(".", 1)
-    return signals.filter((pl.col("message") == msg) & (pl.col("signal") == sig) & pl.col("value").is_not_null()) \
-        .select("t_log_s", "value", "unit")
-
-
-def _unit(df: pl.DataFrame, known: dict, full: str) -> str:
-    u = df["unit"].drop_nulls()
-    u = u[0] if len(u) else known.get(full)
+def _unit(index: SignalIndex, known: dict, full: str) -> str:
+    u = index.units.get(full)
+    u = u if u is not None else known.get(full)
     return (u or "").strip()
-
-
-def _reference_torque(signals: pl.DataFrame) -> float | None:
-    ref = signals.filter(
-        pl.col("signal").str.contains(r"(?i)ReferenceTorque|RefTorque|ReferenceEngineTorque")
-        & pl.col("value").is_not_null() & (pl.col("value") > 0)
-    )
-    if ref.height == 0:
-        return None
-    return float(ref["value"].median())
 
 
 def _is_percent(unit: str, full: str) -> bool:
@@ -124,11 +227,13 @@ def _is_percent(unit: str, full: str) -> bool:
     return unit == "" and any(w in full.split(".", 1)[1].lower() for w in ("percent", "pct"))
 
 
-def model_inputs(signals: pl.DataFrame, can_cfg: dict | None, dbcs=()) -> pl.DataFrame:
-    """The model's inputs from decoded signals, per the ``[can]`` mapping (module doc)."""
+def model_inputs(signals, can_cfg: dict | None, dbcs=()) -> pl.DataFrame:
+    """The model's inputs from decoded signals (a ``can_signals`` table, or a `SignalIndex`
+    built while decoding), per the ``[can]`` mapping (module doc)."""
     can_cfg = dict(can_cfg or {})
-    known = _known_names(signals, dbcs)
-    decoded = {f"{a}.{b}" for a, b in signals.select("message", "signal").unique().iter_rows()} if signals.height else set()
+    index = signals if isinstance(signals, SignalIndex) else SignalIndex.from_table(signals, wanted(can_cfg))
+    known = _known_names(index, dbcs)
+    decoded = index.decoded
     explicit = any(k in can_cfg for k in MAPPING_KEYS)
     mapping: dict[str, object] = {}
     if explicit:
@@ -156,8 +261,7 @@ def model_inputs(signals: pl.DataFrame, can_cfg: dict | None, dbcs=()) -> pl.Dat
     def get(name: str):
         inv = name.startswith("!")
         full = _resolve(name.lstrip("!"), known, decoded)
-        df = _series(signals, full)
-        return full, df, inv
+        return full, index.series(full), inv
 
     for key in ("engine_speed_rpm", "gear", "drawbar_n"):
         if key in mapping:
@@ -170,10 +274,10 @@ def model_inputs(signals: pl.DataFrame, can_cfg: dict | None, dbcs=()) -> pl.Dat
             emit(df.with_columns(value=(1.0 - on) if inv else on), key)
     if "engine_torque" in mapping:
         full, df, _inv = get(str(mapping["engine_torque"]))
-        unit = _unit(df, known, full)
+        unit = _unit(index, known, full)
         if _is_percent(unit, full):
             ref = can_cfg.get("reference_torque_nm")
-            ref = float(ref) if ref is not None else _reference_torque(signals)
+            ref = float(ref) if ref is not None else index.reference_torque()
             if ref is None:
                 if explicit:
                     raise InputError(_WHERE, f"engine torque {full!r} is in % but there is no reference torque: "
@@ -185,9 +289,9 @@ def model_inputs(signals: pl.DataFrame, can_cfg: dict | None, dbcs=()) -> pl.Dat
     for key in ("vehicle_speed",):
         if key in mapping:
             full, df, _inv = get(str(mapping[key]))
-            f = _SPEED_TO_MPS.get(_unit(df, known, full).lower())
+            f = _SPEED_TO_MPS.get(_unit(index, known, full).lower())
             if f is None:
-                raise InputError(_WHERE, f"vehicle speed {full!r} has unit {_unit(df, known, full)!r}; expected km/h, m/s or mph")
+                raise InputError(_WHERE, f"vehicle speed {full!r} has unit {_unit(index, known, full)!r}; expected km/h, m/s or mph")
             emit(df.with_columns(value=pl.col("value") * f), "vehicle_speed_mps")
     wheels = mapping.get("wheel_speed_rpm") or mapping.get("wheel_speed")
     if wheels:
@@ -196,7 +300,7 @@ def model_inputs(signals: pl.DataFrame, can_cfg: dict | None, dbcs=()) -> pl.Dat
         parts = {"wheel_speed_rpm": [], "wheel_speed_mps": []}
         for w in wheels:
             full, df, _inv = get(str(w))
-            unit = _unit(df, known, full).lower()
+            unit = _unit(index, known, full).lower()
             if unit in ("rpm", "1/min", "r/min", "min-1"):
                 parts["wheel_speed_rpm"].append(df)
             elif unit in _SPEED_TO_MPS:
@@ -214,13 +318,18 @@ def model_inputs(signals: pl.DataFrame, can_cfg: dict | None, dbcs=()) -> pl.Dat
     return pl.concat(out).sort("t_log_s", maintain_order=True)
 
 
-def gnss_time_pairs(signals: pl.DataFrame) -> pl.DataFrame | None:
+def gnss_time_pairs(signals) -> pl.DataFrame | None:
     """(t_log_s, gnss_utc_s) pairs from the CANedge GNSS time message (canmod-gps.dbc
     ``gnss_time.Epoch``, epoch seconds), keeping only epochs flagged ``TimeValid`` when that
-    signal is present. None when the log has no decoded GNSS time."""
-    if signals.height == 0:
-        return None
-    gt = signals.filter(pl.col("message").str.to_lowercase() == "gnss_time")
+    signal is present. None when the log has no decoded GNSS time. ``signals``: a
+    ``can_signals`` table or a `SignalIndex`."""
+    if isinstance(signals, SignalIndex):
+        gt = signals.gnss_rows()
+    else:
+        if signals.height == 0:
+            return None
+        gt = signals.filter(pl.col("message").cast(pl.String).str.to_lowercase() == "gnss_time").with_columns(
+            pl.col("channel").cast(pl.String), pl.col("signal").cast(pl.String))
     ep = gt.filter(pl.col("signal") == "Epoch").filter(pl.col("value").is_not_null())
     if ep.height == 0:
         return None
