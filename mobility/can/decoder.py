@@ -395,11 +395,14 @@ class Decoder:
 
     # -- one chunk ----------------------------------------------------------------------------
     def feed(self, frames: pl.DataFrame, source: str | None = None) -> DecodedChunk:
-        if source is None:
-            source = str(frames["source_file"][0]) if "source_file" in frames.columns and frames.height else ""
+        """Decode one chunk (see the class doc). Rejects name each frame's ``source_file`` column
+        when the frames have one, else ``source``."""
         if "line_no" not in frames.columns:
             frames = frames.with_row_index("line_no", offset=self.n_frames).with_columns(pl.col("line_no").cast(pl.Int64))
-        frames = frames.select(_FRAME_COLS)
+        if "source_file" not in frames.columns:
+            frames = frames.with_columns(pl.lit(source or "", pl.String).alias("source_file"))
+        frames = frames.select(*_FRAME_COLS, pl.col("source_file").cast(pl.String))
+        source = str(frames["source_file"][0]) if frames.height else (source or "")
         n = frames.height
         self.n_frames += n
         if n == 0:
@@ -418,7 +421,8 @@ class Decoder:
             tp = ext & np.isin(J.pgn_of(fid), _TP_PGNS)
             self.tp_frames += int(tp.sum())
             if tp.any():
-                virtual = self.tp.feed(frames)
+                virtual = self.tp.feed(frames.select(_FRAME_COLS))
+                virtual = virtual.with_columns(pl.lit(source, pl.String).alias("source_file"))
         parts = [(frames, msg, False)]
         if virtual is not None and virtual.height:
             vfid = virtual["frame_id"].to_numpy()
@@ -475,7 +479,7 @@ class Decoder:
                     if short.any():
                         bad = part[idx[short]]
                         rejects.append(bad.select(
-                            source_file=pl.lit(source, pl.String), line_no="line_no",
+                            "source_file", "line_no",
                             raw=_raw_text(bad["frame_id"], bad["data"]),
                             reason=pl.format("{}: wrong data size: {} instead of {} bytes", pl.lit(m.name),
                                              pl.col("dlc"), pl.lit(length)),
@@ -545,7 +549,7 @@ class Decoder:
             _k=pl.Series([id_key(f, e) for f, e in ids.iter_rows()], dtype=pl.String))
         g = bad.join(keys, on=["frame_id", "is_extended"], how="left", maintain_order="left")
         return g.select(
-            source_file=pl.lit(source, pl.String),
+            "source_file",
             line_no=pl.col("line_no").cast(pl.Int64),
             raw=_raw_text(g["frame_id"], g["data"]),
             reason=pl.format("not decoded: no DBC message for id {}", pl.col("_k")),
@@ -588,12 +592,14 @@ def _decode_per_frame(m, sub: pl.DataFrame, na_rule: bool, source: str, only=Non
     cols = {"t_log_s": [], "channel": [], "frame_id": [], "signal": [], "value": [], "unit": []}
     sigs = {s.name: s for s in m.signals}
     rej = []
-    for t, ch, fid, data, ln, tpv in sub.select("t_log_s", "channel", "frame_id", "data", "line_no", "tp_virtual").iter_rows():
+    src = sub["source_file"] if "source_file" in sub.columns else pl.Series([source] * sub.height, dtype=pl.String)
+    for t, ch, fid, data, ln, tpv, sf in sub.select("t_log_s", "channel", "frame_id", "data", "line_no", "tp_virtual",
+                                                     src.alias("_src")).iter_rows():
         try:
             vals = m.decode(data, decode_choices=False, allow_truncated=tpv)
             raws = m.decode(data, decode_choices=False, scaling=False, allow_truncated=tpv) if na_rule else None
         except Exception as e:
-            rej.append((source, ln, f"{fid:X}#{bytes(data).hex().upper()}", f"{m.name}: {e}"[:200]))
+            rej.append((sf, ln, f"{fid:X}#{bytes(data).hex().upper()}", f"{m.name}: {e}"[:200]))
             continue
         for sname, v in vals.items():
             if only is not None and sname not in only:
