@@ -68,9 +68,20 @@ def can_signals(context: dg.AssetExecutionContext, landing: LandingResource, lak
     """Decoded CAN signal samples (CONTRACT §4 ``can_signals``); empty for a mission without CAN."""
     v, m = ids(context)
     mission, cfg = _cfg(landing, v, m)
-    can = pipeline.stage_can(mission, cfg)
     lk = lake.lake()
-    path = lk.write("can_signals", v, m, can.signals)
+    head: list[pl.DataFrame] = []
+
+    def write_signals(chunks):  # the long table goes to the lake chunk by chunk (bounded memory)
+        def peek(chunks):
+            for c in chunks:
+                if not head:
+                    head.append(c.head(5))
+                yield c
+        return lk.write_chunks("can_signals", v, m, peek(chunks), schemas.CAN_SIGNALS)
+
+    can = pipeline.stage_can(mission, cfg, write_signals=write_signals)
+    path = lk.path("can_signals", v, m)
+    sample = head[0] if head else can.signals
     lk.write("rejects_can", v, m, can.rejects)
     lk.write("can_inputs", v, m, can.inputs if can.inputs is not None else
              pl.DataFrame(schema={"t_log_s": pl.Float64, "input": pl.String, "value": pl.Float64}))
@@ -78,11 +89,9 @@ def can_signals(context: dg.AssetExecutionContext, landing: LandingResource, lak
              pl.DataFrame(schema={"t_log_s": pl.Float64, "gnss_utc_s": pl.Float64}))
     lk.write("can_meta", v, m, pl.DataFrame({"frames": [can.n_frames],
                                              "start_utc": pl.Series([can.start_utc], dtype=schemas.UTC)}))
-    return dg.MaterializeResult(
-        metadata=table_metadata(can.signals, path, frames=can.n_frames, rejects=can.rejects.height,
-                                stats=can.stats),
-        check_results=[schema_check("can_signals", can.signals)],
-    )
+    md = table_metadata(sample, path, frames=can.n_frames, rejects=can.rejects.height, stats=can.stats)
+    md["dagster/row_count"] = dg.MetadataValue.int(int(can.stats.get("n_signals", 0)))
+    return dg.MaterializeResult(metadata=md, check_results=[schema_check("can_signals", sample)])
 
 
 @dg.asset(description=table_description("rejects"), metadata=table_asset_metadata("rejects"),

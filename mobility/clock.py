@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import polars as pl
-from scipy.signal import correlate, correlation_lags
 
 from mobility.config import GPS_LAG_SOURCES
 
@@ -128,6 +127,8 @@ def masked_ncc(a: np.ndarray, b: np.ndarray, min_overlap: int):
     Returns (lags, ncc, n): for lag k, b[j] is compared with a[j + k]; ``ncc`` is the Pearson
     correlation over the samples both have, NaN where fewer than ``min_overlap`` overlap.
     """
+    from scipy.signal import correlate, correlation_lags  # here: importing scipy.signal costs ~1 s
+
     ma = np.isfinite(a).astype(float)
     mb = np.isfinite(b).astype(float)
     a0 = np.where(ma > 0, a, 0.0)

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import polars as pl
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_parquet", "atomic_write_text", "temp_path"]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_parquet", "atomic_write_text", "temp_path",
+           "write_parquet_chunks"]
 
 
 def temp_path(path: str | os.PathLike) -> Path:
@@ -65,3 +66,28 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
     return Path(path)
+
+
+def write_parquet_chunks(chunks, path: str | os.PathLike, schema: dict, *, compression: str = "zstd") -> int:
+    """Write an iterable of polars frames with columns ``schema`` to one Parquet file atomically
+    (see ``atomic_path``), holding one frame at a time: a table of any length in bounded memory
+    (polars' streaming Parquet sink reads the frames from the iterable as an IO source; Categorical
+    columns are dictionary-encoded). An empty iterable writes an empty file with ``schema``.
+    Returns the rows written."""
+    from polars.io.plugins import register_io_source
+
+    rows = [0]
+    used = []
+
+    def source(_with_columns, _predicate, _n_rows, _batch_size):
+        if used:  # the chunks are a one-shot stream
+            raise RuntimeError("write_parquet_chunks: the chunks can only be read once")
+        used.append(True)
+        for df in chunks:
+            if df.height:
+                rows[0] += df.height
+                yield df.select(list(schema))
+
+    with atomic_path(path) as tmp:
+        register_io_source(source, schema=schema).sink_parquet(tmp, compression=compression)
+    return rows[0]

@@ -104,6 +104,23 @@ class Lake:
         atomic_write_parquet(out, final, statistics=True)
         return final
 
+    def write_chunks(self, table: str, vehicle_id: str, mission_id: str, chunks, schema: dict) -> str:
+        """Like `write`, for a table too long to hold: ``chunks`` is an iterable of frames with the
+        columns ``schema``, consumed once and written as they come (one file, atomically, at most a
+        chunk in memory; a local lake only - a remote one collects the chunks and writes them)."""
+        final = self.path(table, vehicle_id, mission_id)
+        ids = [pl.lit(vehicle_id, dtype=pl.String).alias("vehicle_id"),
+               pl.lit(mission_id, dtype=pl.String).alias("mission_id")]
+        tagged = (c.drop([k for k in ID_COLUMNS if k in c.columns]).select(*ids, pl.all()) for c in chunks)
+        if self.remote:
+            parts = list(tagged)
+            return self.write(table, vehicle_id, mission_id, pl.concat(parts) if parts else pl.DataFrame(schema=schema))
+        from mobility.io import write_parquet_chunks
+
+        os.makedirs(final.rsplit("/", 1)[0], exist_ok=True)
+        write_parquet_chunks(tagged, final, {"vehicle_id": pl.String, "mission_id": pl.String, **schema})
+        return final
+
     def exists(self, table: str, vehicle_id: str, mission_id: str) -> bool:
         p = self.path(table, vehicle_id, mission_id)
         return self.fs.exists(p) if self.remote else os.path.isfile(p)

@@ -88,13 +88,20 @@ def stage_gps(mission: Mission, cfg: MissionConfig) -> GpsStage:
     return GpsStage(fixes, rejects, res.stats)
 
 
-def stage_can(mission: Mission, cfg: MissionConfig) -> CanStage:
+def stage_can(mission: Mission, cfg: MissionConfig, write_signals=None) -> CanStage:
+    """CAN logs + DBCs -> ``can_signals``, the model inputs and GNSS time pairs, rejects, decoded
+    chunk by chunk (``mobility.can.logs``). ``write_signals``: called once with the iterable of
+    ``can_signals`` chunks, which it must consume (a lake or Parquet writer); the stage then holds
+    no more than a chunk of them (``CanStage.signals`` is empty). Without it they are collected."""
     paths = mission.files_of("can:")
     empty = CanStage(schemas.empty(schemas.CAN_SIGNALS), schemas.empty(schemas.REJECTS), None, None,
                      {"n_frames": 0, "files": 0})
     if not paths:
+        if write_signals is not None:
+            write_signals(iter(()))  # an empty table: a re-run without CAN clears old rows
         return empty
     from mobility.can import decode_logs, gnss_time_pairs, load_dbcs, model_inputs
+    from mobility.can.mapping import wanted
 
     dbc_names = cfg.can.get("dbc")
     if dbc_names:
@@ -112,9 +119,9 @@ def stage_can(mission: Mission, cfg: MissionConfig) -> CanStage:
     else:
         dbc_paths = mission.files_of("dbc")
     dbcs = load_dbcs(dbc_paths) if dbc_paths else []
-    res = decode_logs(paths, dbcs, base_dir=mission.path)
-    inputs = model_inputs(res.signals, cfg.can, dbcs)
-    pairs = gnss_time_pairs(res.signals)
+    res = decode_logs(paths, dbcs, base_dir=mission.path, keep=wanted(cfg.can), write_signals=write_signals)
+    inputs = model_inputs(res.index, cfg.can, dbcs)
+    pairs = gnss_time_pairs(res.index)
     return CanStage(res.signals, res.rejects, inputs, pairs, res.stats, res.start_utc)
 
 

@@ -61,22 +61,24 @@ def cmd_can(a) -> int:
 
     from mobility.can import decode_logs, load_dbcs
     from mobility.can.logs import R_UNDECODED
-    from mobility.io import atomic_write_parquet
+    from mobility.io import atomic_write_parquet, write_parquet_chunks
     from mobility.pipeline import combine_rejects
+    from mobility.schemas import CAN_SIGNALS
 
     for f in [*a.files, *a.dbc]:
         if not Path(f).is_file():
             return _fail(f"{f}: no such file")
-    res = decode_logs(a.files, load_dbcs(a.dbc))
+    # the signals go to the file chunk by chunk (a log of any length in bounded memory)
+    res = decode_logs(a.files, load_dbcs(a.dbc), keep=lambda _m, _s: False,
+                      write_signals=lambda chunks: write_parquet_chunks(chunks, a.output, CAN_SIGNALS))
     rejects = combine_rejects(res.rejects)
     und = rejects.filter(pl.col("reason").str.starts_with(R_UNDECODED))
     for (f,), g in und.group_by("source_file", maintain_order=True):
         print(f"warning: {f}: {g.height} frames of {g['reason'].n_unique()} ids not decoded by "
               "any DBC message (listed in the rejects)", file=sys.stderr)
-    atomic_write_parquet(res.signals, a.output)
     if a.rejects:
         atomic_write_parquet(rejects, a.rejects)
-    print(f"{res.stats['n_frames']} frames, {res.signals.height} signal samples -> {a.output}; "
+    print(f"{res.stats['n_frames']} frames, {res.stats['n_signals']} signal samples -> {a.output}; "
           f"{rejects.height} frames rejected or not decoded", file=sys.stderr)
     return 0
 

@@ -226,6 +226,9 @@ def _same_layout(a, b) -> bool:
 
 # ------------------------------------------------------------------------------------- decode
 
+R_UNDECODED = "not decoded: no DBC message for id"
+"""Start of the reject reason of a frame that nothing decoded (followed by the id, e.g. ``0x123x``)."""
+
 _FRAME_COLS = ("t_log_s", "channel", "frame_id", "is_extended", "dlc", "data", "line_no")
 _TP_PGNS = (J.TP_CM_PGN, J.TP_DT_PGN)
 
@@ -552,7 +555,7 @@ class Decoder:
             "source_file",
             line_no=pl.col("line_no").cast(pl.Int64),
             raw=_raw_text(g["frame_id"], g["data"]),
-            reason=pl.format("not decoded: no DBC message for id {}", pl.col("_k")),
+            reason=pl.format(R_UNDECODED + " {}", pl.col("_k")),
         )
 
     # -- the end ------------------------------------------------------------------------------

@@ -1,93 +1,271 @@
-"""Decoding a set of CAN logs at once (a mission's, or the ``mobility can`` command's files).
+"""Decoding a set of CAN logs (a mission's, or the ``mobility can`` command's files), in bounded
+memory: one time line, chunk by chunk.
 
-``decode_logs(paths, dbcs, base_dir)`` reads every file (``read_frames``), tags its frames with
-``source_file``, concatenates them and sorts by ``t_log_s`` (logger time), decodes them in one pass
-(``decode``: J1939 transport sessions and OBD-II request/response pairs may span files), and lists
-every frame no DBC message, OBD-II PID or J1939 group decoded as a reject
-(``undecoded_rejects``), so that decoded and rejected frames add up to every frame of the logs.
+`LogStream(paths, dbcs, base_dir, keep=...)` reads every file in chunks (``iter_frames``:
+``chunk_bytes`` of text, BLF container batches; MF4 files whole, see below), tags the frames with
+``source_file`` (relative to ``base_dir`` when given), merges the files' chunks into one
+time-ordered stream (a k-way merge at chunk granularity: frames are released up to the earliest
+"last time" among the files still being read, so files in any order, split or overlapping,
+interleave as one sorted table would), decodes each merged chunk with one
+`mobility.can.decoder.Decoder` (J1939 transport sessions and OBD-II pairs span chunks and files)
+and yields the decoded ``can_signals`` chunks from `LogStream.signals`. On the way it keeps what
+the rest of the mission needs, all small: the `SignalIndex` of the mapped signals (the model
+inputs and GNSS time pairs are built from it in one pass), the rejects (reader rejects, decode
+rejects, and every frame no DBC message, OBD-II PID or J1939 group decoded: decoded + rejected =
+every frame of the logs) and the stats. Memory is set by the chunk size and the mapped signals'
+samples, not by the length of the logs.
+
+`decode_logs(paths, dbcs, base_dir)` is the same with the signals collected into one table (or,
+with ``write_signals``, handed chunk by chunk to a writer).
+
+Order: each file's chunks are taken in file order, each chunk sorted by time (stable); a file whose
+times run backwards across more than a chunk is decoded in file order. MF4 files are read whole
+and sorted (their channel groups come one after the other; CANedge loggers split logs into files
+of minutes).
 """
 from __future__ import annotations
 
 import datetime as dt
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import polars as pl
 
-from mobility.can.decoder import decode
-from mobility.can.formats import read_frames
+from mobility.can.decoder import R_UNDECODED, Decoder
+from mobility.can.formats import iter_frames, read_frames, sniff_can
+from mobility.can.mapping import SignalIndex
 from mobility.errors import InputError
 from mobility.schemas import CAN_SIGNALS, REJECTS, empty
 
-R_UNDECODED = "not decoded: no DBC message for id"
-"""Start of the reject reason of a frame that nothing decoded (followed by the id, e.g. ``0x123x``)."""
+__all__ = ["CHUNK_BYTES", "CHUNK_FRAMES", "R_UNDECODED", "DecodedLogs", "LogStream", "decode_logs", "undecoded_rejects"]
+
+#: text read per chunk: ~160,000 candump frames, ~1 M decoded values; the working set is a few
+#: hundred bytes per frame of the chunk
+CHUNK_BYTES = 8 << 20
+#: MF4 records per slice fed to the decoder (MF4 files are read whole, see the module doc)
+CHUNK_FRAMES = 200_000
+
+
+class _FrameKeys:
+    """The distinct frames of one log, as 64-bit row hashes of (time, channel, id, data), for
+    telling a copied log (`LogStream` refuses one). Bounded: once more than ``limit`` are held,
+    only hashes divisible by a growing power of two ``k`` are kept (adaptive sampling: the same
+    frames are kept for every log at the same ``k``), so shares are estimated from ~``limit``
+    frames; below the limit they are exact."""
+
+    def __init__(self, limit: int = 1 << 16):
+        self.limit = limit
+        self.k = 1
+        self.keys = pl.Series("h", [], dtype=pl.UInt64)
+
+    def add(self, frames: pl.DataFrame) -> None:
+        h = frames.select("t_log_s", "channel", "frame_id", "data").hash_rows(seed=17)
+        if self.k > 1:
+            h = h.filter(h % self.k == 0)
+        self.keys = pl.concat([self.keys, h]).unique()
+        while self.keys.len() > self.limit:
+            self.k *= 2
+            self.keys = self.keys.filter(self.keys % self.k == 0)
+
+    def at(self, k: int) -> pl.Series:
+        return self.keys if k == self.k else self.keys.filter(self.keys % k == 0)
+
+
+class LogStream:
+    """Decode the CAN logs ``paths`` with ``dbcs`` chunk by chunk (module doc).
+
+    ``base_dir``: ``source_file`` is each path relative to it (a mission folder), else the path as
+    given. ``keep(message, signal)``: which signals' samples the `SignalIndex` keeps (None: all).
+    """
+
+    def __init__(self, paths, dbcs, base_dir: str | Path | None = None, *, keep=None,
+                 chunk_bytes: int = CHUNK_BYTES, chunk_frames: int = CHUNK_FRAMES):
+        self.paths = [Path(p) for p in paths]
+        self.base_dir = base_dir
+        self.decoder = Decoder(dbcs, reject_undecoded=True)
+        self.index = SignalIndex(keep)
+        self.chunk_bytes = chunk_bytes
+        self.chunk_frames = chunk_frames
+        self.stats: dict = {"files": len(self.paths), "n_frames": 0, "per_file": {}}
+        self.start_utc: dt.datetime | None = None
+        self._rejects: list[pl.DataFrame] = []
+        self._starts: dict[str, dt.datetime] = {}
+        self._keys = [_FrameKeys() for _ in self.paths]
+        self.rejects: pl.DataFrame = empty(REJECTS)
+        self.n_signals = 0
+
+    def _source(self, p: Path) -> str:
+        return str(p.relative_to(self.base_dir)) if self.base_dir is not None else str(p)
+
+    def _file_chunks(self, k: int) -> Iterator[pl.DataFrame]:
+        """One file's frames, chunk by chunk, each sorted by time, tagged with source_file; reader
+        rejects and stats go to the stream's."""
+        p = self.paths[k]
+        src = self._source(p)
+        per = self.stats["per_file"].setdefault(src, {})
+
+        def take(log):
+            st = log.stats
+            for key in ("format", "t0_epoch_s", "warning"):
+                if isinstance(st.get(key), int | float | str):
+                    per[key] = st[key]
+            for key in ("n_frames", "messages", "rejects"):
+                per[key] = per.get(key, 0) + int(st.get(key, 0))
+            if st.get("t_first_s") is not None:
+                per["t_first_s"] = min(per.get("t_first_s", st["t_first_s"]), st["t_first_s"])
+                per["t_last_s"] = max(per.get("t_last_s", st["t_last_s"]), st["t_last_s"])
+            if st.get("start_time_utc") is not None and src not in self._starts:
+                self._starts[src] = st["start_time_utc"]
+            if log.rejects.height:
+                self._rejects.append(_relative(log.rejects, self.base_dir))
+            self.stats["n_frames"] += log.frames.height
+
+        def tag(frames: pl.DataFrame) -> pl.DataFrame:
+            self._keys[k].add(frames)
+            if frames.height > 1 and not frames["t_log_s"].is_sorted():
+                frames = frames.sort("t_log_s", maintain_order=True)
+            return frames.with_columns(pl.lit(src, pl.String).alias("source_file"))
+
+        if sniff_can(p) == "mf4":
+            log = read_frames(p)  # whole file, time-sorted (module doc)
+            take(log)
+            for i in range(0, log.frames.height, self.chunk_frames):
+                yield tag(log.frames.slice(i, self.chunk_frames))
+            return
+        n = 0
+        for log in iter_frames(p, chunk_bytes=self.chunk_bytes, chunk_records=self.chunk_frames):
+            take(log)
+            n += log.frames.height + log.rejects.height
+            if log.frames.height:
+                yield tag(log.frames)
+        if n == 0:
+            raise InputError(p, f"no CAN frames in this {per.get('format', 'CAN')} file (empty or truncated)")
+
+    def _merged(self) -> Iterator[pl.DataFrame]:
+        """The files' chunks as one time-ordered stream (module doc)."""
+        streams = [self._file_chunks(k) for k in range(len(self.paths))]
+        if len(streams) == 1:
+            yield from streams[0]
+            return
+        pending: list[pl.DataFrame | None] = [None] * len(streams)
+        alive = [True] * len(streams)
+        while True:
+            for i, s in enumerate(streams):
+                while alive[i] and (pending[i] is None or pending[i].height == 0):
+                    nxt = next(s, None)
+                    if nxt is None:
+                        alive[i] = False
+                    else:
+                        pending[i] = nxt
+            live = [i for i in range(len(streams)) if pending[i] is not None and pending[i].height]
+            if not live:
+                return
+            open_ = [i for i in live if alive[i]]
+            bound = min(float(pending[i]["t_log_s"][-1]) for i in open_) if open_ else float("inf")
+            parts = []
+            for i in live:
+                f = pending[i]
+                cut = int(f["t_log_s"].search_sorted(bound, side="right"))
+                if cut:
+                    parts.append(f.slice(0, cut))
+                    pending[i] = f.slice(cut)
+            out = pl.concat(parts) if len(parts) > 1 else parts[0]
+            if len(parts) > 1:
+                out = out.sort("t_log_s", maintain_order=True)
+            yield out
+
+    def _refuse_copies(self) -> None:
+        """Refuse a CAN log that repeats another of the set (a copied file, a log and a part of it):
+        read twice, every one of its frames would count twice in ``can_signals``, with no column to
+        tell the copies apart. Frames are the same when time, channel, id and data are; a log is a
+        copy when at least half of the smaller one's distinct frames are in the other (counted
+        exactly up to 65,536 distinct frames a log, estimated from a hash sample beyond)."""
+        for i in range(1, len(self.paths)):
+            for j in range(i):
+                a, b = self._keys[i], self._keys[j]
+                k = max(a.k, b.k)
+                key, okey = a.at(k), b.at(k)
+                if key.len() == 0:
+                    continue
+                dup = int(key.is_in(okey).sum())
+                if dup and dup >= 0.5 * min(key.len(), okey.len()):
+                    about = "" if k == 1 else "about "
+                    raise InputError(self.paths[i], f"{about}{dup * k} of its {about}{key.len() * k} distinct CAN frames "
+                                     f"(time, channel, id, data) are also in {self._source(self.paths[j])}: the same "
+                                     "log twice; remove one copy (read twice it would double can_signals)")
+
+    def signals(self) -> Iterator[pl.DataFrame]:
+        """The decoded ``can_signals`` chunks (Categorical text columns), in decode order. Consume
+        all of it; then ``rejects``, ``stats``, ``start_utc`` and ``index`` are complete."""
+        for frames in self._merged():
+            out = self.decoder.feed(frames)
+            self.index.add(out.signals, out.blocks)
+            if out.rejects.height:
+                self._rejects.append(out.rejects)
+            self.n_signals += out.signals.height
+            if out.signals.height:
+                yield out.signals
+        self._refuse_copies()
+        dec = self.decoder.finish()
+        self.stats["decode"] = {k: v for k, v in dec.items() if isinstance(v, int | float | str)}
+        self.stats["decode_detail"] = dec
+        self.rejects = pl.concat(self._rejects, how="diagonal_relaxed").select(
+            [pl.col(c).cast(t) for c, t in REJECTS.items()]) if self._rejects else empty(REJECTS)
+        self._rejects = []
+        for p in self.paths:  # the first file (in the given order) whose header has a start time
+            if self._source(p) in self._starts:
+                self.start_utc = self._starts[self._source(p)]
+                break
 
 
 @dataclass
 class DecodedLogs:
     """What ``decode_logs`` returns.
 
-    ``signals``: ``can_signals`` rows (as ``decode`` groups them: by message and signal, each in
-    time order). ``rejects``: REJECTS rows of the readers (FD/remote/error frames, bad lines), of the
-    decoder (short frames, unknown multiplexer values) and of undecoded frames, in that order.
-    ``stats``: ``files``, ``n_frames``, ``per_file`` (each file's reader stats, scalars only) and
-    ``decode`` (the decoder's scalar stats). ``start_utc``: the first file's header start time that
-    has one (MF4/BLF/TRC/ASC), else None."""
+    ``signals``: ``can_signals`` rows (chunk by chunk; within a chunk grouped by message and
+    signal, each in time order; empty when a ``write_signals`` writer took them). ``rejects``:
+    REJECTS rows of the readers (FD/remote/error frames, bad lines), of the decoder (short frames,
+    unknown multiplexer values) and of undecoded frames. ``stats``: ``files``, ``n_frames``,
+    ``per_file`` (each file's reader stats, scalars only), ``decode`` (the decoder's scalar stats)
+    and ``n_signals``. ``start_utc``: the first file's header start time that has one
+    (MF4/BLF/TRC/ASC), else None. ``index``: the `SignalIndex` (model inputs, GNSS pairs)."""
 
     signals: pl.DataFrame
     rejects: pl.DataFrame
     stats: dict = field(default_factory=dict)
     start_utc: dt.datetime | None = None
+    index: SignalIndex | None = None
 
 
-def decode_logs(paths, dbcs, base_dir: str | Path | None = None) -> DecodedLogs:
+def decode_logs(paths, dbcs, base_dir: str | Path | None = None, *, keep=None,
+                write_signals: Callable[[Iterable[pl.DataFrame]], object] | None = None,
+                chunk_bytes: int = CHUNK_BYTES) -> DecodedLogs:
     """Read and decode the CAN logs ``paths`` with the databases ``dbcs`` (``load_dbcs``; OBD-II and
-    J1939 built-ins always apply). ``source_file`` of frames and rejects is each path relative to
-    ``base_dir`` when given (a mission folder: the same tables from any landing path), else the path
-    as given. Raises ``InputError`` for an unreadable or unrecognised file."""
+    J1939 built-ins always apply), as `LogStream` does. ``source_file`` of frames and rejects is
+    each path relative to ``base_dir`` when given (a mission folder: the same tables from any
+    landing path), else the path as given. ``write_signals``: called once with the iterable of
+    signal chunks, which it must consume (a Parquet or lake writer), so the signals are never held
+    whole; without it they are collected into ``signals``. ``keep``: see `SignalIndex`. Raises
+    ``InputError`` for an unreadable or unrecognised file."""
     paths = [Path(p) for p in paths]
-    stats: dict = {"files": len(paths), "n_frames": 0, "per_file": {}}
     if not paths:
-        return DecodedLogs(empty(CAN_SIGNALS), empty(REJECTS), stats)
-    frames_parts, rejects_parts = [], []
-    start_utc = None
-    seen: list[tuple[str, pl.Series]] = []
-    for p in paths:
-        src = str(p.relative_to(base_dir)) if base_dir is not None else str(p)
-        log = read_frames(p)
-        _refuse_copies(p, log.frames, seen, src)
-        frames_parts.append(log.frames.with_columns(pl.lit(src).alias("source_file")))
-        rejects_parts.append(_relative_sources(log.rejects, base_dir))
-        stats["n_frames"] += log.frames.height
-        stats["per_file"][src] = {k: v for k, v in log.stats.items() if isinstance(v, int | float | str)}
-        if start_utc is None and log.stats.get("start_time_utc") is not None:
-            start_utc = log.stats["start_time_utc"]
-    frames = pl.concat(frames_parts, how="vertical_relaxed").sort("t_log_s")
-    dec = decode(frames, dbcs)
-    stats["decode"] = {k: v for k, v in dec.stats.items() if isinstance(v, int | float | str)}
-    rejects = pl.concat(rejects_parts + ([dec.rejects] if dec.rejects is not None else [])
-                        + [undecoded_rejects(frames, dec.stats)], how="diagonal_relaxed")
-    return DecodedLogs(dec.signals, rejects, stats, start_utc)
+        if write_signals is not None:
+            write_signals(iter(()))
+        return DecodedLogs(empty(CAN_SIGNALS), empty(REJECTS), {"files": 0, "n_frames": 0, "per_file": {}},
+                           index=SignalIndex(keep))
+    ls = LogStream(paths, dbcs, base_dir, keep=keep, chunk_bytes=chunk_bytes)
+    if write_signals is not None:
+        write_signals(ls.signals())
+        signals = empty(CAN_SIGNALS)
+    else:
+        parts = list(ls.signals())
+        signals = pl.concat(parts) if parts else empty(CAN_SIGNALS)
+    ls.stats["n_signals"] = ls.n_signals
+    return DecodedLogs(signals, ls.rejects, ls.stats, ls.start_utc, ls.index)
 
 
-def _refuse_copies(path: Path, frames: pl.DataFrame, seen: list, src: str) -> None:
-    """Refuse a CAN log that repeats another of the set (a copied file, a log and a part of it):
-    read twice, every one of its frames would count twice in ``can_signals``, with no column to
-    tell the copies apart. Frames are the same when time, channel, id and data are; a log is a
-    copy when at least half of the smaller one's distinct frames are in the other."""
-    if frames.height == 0:
-        return
-    key = frames.select("t_log_s", "channel", "frame_id", "data").hash_rows(seed=17).unique()
-    for other, okey in seen:
-        dup = int(key.is_in(okey).sum())
-        if dup and dup >= 0.5 * min(key.len(), okey.len()):
-            raise InputError(path, f"{dup} of its {key.len()} distinct CAN frames (time, channel, id, "
-                             f"data) are also in {other}: the same log twice; remove one copy (read "
-                             "twice it would double can_signals)")
-    seen.append((src, key))
-
-
-def _relative_sources(df: pl.DataFrame, base: str | Path | None) -> pl.DataFrame:
+def _relative(df: pl.DataFrame, base) -> pl.DataFrame:
     if base is None or df.height == 0 or "source_file" not in df.columns:
         return df
     return df.with_columns(pl.col("source_file").str.strip_prefix(str(base).rstrip("/") + "/"))
