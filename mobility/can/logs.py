@@ -34,7 +34,7 @@ import polars as pl
 
 from mobility.can.decoder import R_UNDECODED, Decoder
 from mobility.can.formats import iter_frames, read_frames, sniff_can
-from mobility.can.mapping import SignalIndex
+from mobility.can.mapping import SignalIndex, wanted
 from mobility.errors import InputError
 from mobility.schemas import CAN_SIGNALS, REJECTS, empty
 
@@ -76,7 +76,9 @@ class LogStream:
     """Decode the CAN logs ``paths`` with ``dbcs`` chunk by chunk (module doc).
 
     ``base_dir``: ``source_file`` is each path relative to it (a mission folder), else the path as
-    given. ``keep(message, signal)``: which signals' samples the `SignalIndex` keeps (None: all).
+    given. ``keep(message, signal)``: which signals' samples the `SignalIndex` keeps (default: those
+    the automatic ``[can]`` mapping can use, `mapping.wanted`; pass ``wanted(can_cfg)`` for a
+    mission's mapping - keeping every signal would hold the whole log).
     """
 
     def __init__(self, paths, dbcs, base_dir: str | Path | None = None, *, keep=None,
@@ -84,7 +86,7 @@ class LogStream:
         self.paths = [Path(p) for p in paths]
         self.base_dir = base_dir
         self.decoder = Decoder(dbcs, reject_undecoded=True)
-        self.index = SignalIndex(keep)
+        self.index = SignalIndex(keep if keep is not None else wanted(None))
         self.chunk_bytes = chunk_bytes
         self.chunk_frames = chunk_frames
         self.stats: dict = {"files": len(self.paths), "n_frames": 0, "per_file": {}}
@@ -253,7 +255,7 @@ def decode_logs(paths, dbcs, base_dir: str | Path | None = None, *, keep=None,
         if write_signals is not None:
             write_signals(iter(()))
         return DecodedLogs(empty(CAN_SIGNALS), empty(REJECTS), {"files": 0, "n_frames": 0, "per_file": {}},
-                           index=SignalIndex(keep))
+                           index=SignalIndex(keep if keep is not None else wanted(None)))
     ls = LogStream(paths, dbcs, base_dir, keep=keep, chunk_bytes=chunk_bytes)
     if write_signals is not None:
         write_signals(ls.signals())
