@@ -124,7 +124,8 @@ class LogStream:
             self.stats["n_frames"] += log.frames.height
 
         def tag(frames: pl.DataFrame) -> pl.DataFrame:
-            self._keys[k].add(frames)
+            if len(self.paths) > 1:
+                self._keys[k].add(frames)
             if frames.height > 1 and not frames["t_log_s"].is_sorted():
                 frames = frames.sort("t_log_s", maintain_order=True)
             return frames.with_columns(pl.lit(src, pl.String).alias("source_file"))
