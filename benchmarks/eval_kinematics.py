@@ -107,12 +107,47 @@ def inertia_floor(truth: pl.DataFrame, vehicle_id: str) -> float:
     return float(np.sqrt(np.mean(e[mv] ** 2)))
 
 
+def long_mission(n_s: int) -> None:
+    """CPU time and peak memory of the smoother and the 200 draws on one synthetic mission of
+    ``n_s`` seconds (a drive with stops: SOG with 0.05 m/s noise, a height with drift), frames-level
+    arrays straight into mobility.kinematics / the draws' reduction, in this process."""
+    import resource
+
+    from mobility import kinematics as K
+
+    rng = np.random.default_rng(0)
+    t = np.arange(float(n_s))
+    v = np.clip(np.cumsum(rng.normal(0, 0.15, n_s)) % 20.0, 0.0, None)
+    v[(t % 900) < 60] = 0.0
+    h = np.cumsum(v * 0.02 * np.sin(t / 300.0)) + np.cumsum(rng.normal(0, 0.2, n_s)) + rng.normal(0, 0.4, n_s)
+    inp = K.make_inputs(t, np.zeros(n_s, int), np.ones(n_s, bool), np.abs(v + rng.normal(0, 0.05, n_s)),
+                        np.full(n_s, np.nan), h, np.ones(n_s), 1.0)
+    c0 = time.process_time()
+    k = K.smooth_kinematics(inp, K.PROFILES["dgps"], lag_sd_s=0.25)
+    c1 = time.process_time()
+    sampler = K.KinematicSampler(inp, k.params)
+    pos = 0.0
+    for c in range(0, 200, 25):
+        d = sampler.draws(25, np.random.default_rng([16, c]))
+        pos += float(np.nansum(np.clip(d["speed_mps"] * d["accel_mps2"], 0, None)))
+    c2 = time.process_time()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"long mission {n_s} s: smoother (fit + solve + variances) {c1 - c0:.2f} CPU s, "
+          f"200 draws {c2 - c1:.2f} CPU s, peak RSS {rss:.0f} MB")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[101, 202])
+    ap.add_argument("--seeds", type=int, nargs="*", default=[101, 202])
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--workdir", default="/tmp/eval-kinematics")
+    ap.add_argument("--long-seconds", type=int, default=0,
+                    help="also time the smoother on one synthetic mission this long (e.g. 86400)")
     a = ap.parse_args(argv)
+    if a.long_seconds:
+        long_mission(a.long_seconds)
+        if not a.seeds:
+            return 0
     rows = []
     for seed in a.seeds:
         root = Path(a.workdir) / f"s{seed}"
