@@ -761,10 +761,14 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
     kin = thesis = kinematics(g.t_s, g.arr("x_m"), g.arr("y_m"), H, speeds.speed_mps, g.seg, g.has_fix,
                               lag_s=alignment.gps_lag_s, elevation_filter_s=cfg.elevation_filter_s)
     smooth = None
+    kin_note = None
     if cfg.kinematics == "smoother":  # issue 16: speed, acceleration, dh/dt and grade from the smoother
-        smooth = smoothed_kinematics(g, speeds, speed_source, H, alignment,
-                                     speed_spikes(thesis.accel_mps2, g.seg, cfg.vehicle.max_accel_mps2), f, cfg)
-        kin = Kinematics(smooth.speed_mps, smooth.accel_mps2, thesis.alt_filtered_m, smooth.dhdt_mps)
+        try:
+            smooth = smoothed_kinematics(g, speeds, speed_source, H, alignment,
+                                         speed_spikes(thesis.accel_mps2, g.seg, cfg.vehicle.max_accel_mps2), f, cfg)
+            kin = Kinematics(smooth.speed_mps, smooth.accel_mps2, thesis.alt_filtered_m, smooth.dhdt_mps)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as e:  # never lose the mission
+            kin_note = f"the smoother failed ({type(e).__name__}: {e}); the thesis' filters were used"
     trk = track(g, kin, speeds.speed_mps, epsg)
     if smooth is not None:  # the road grade θ itself, on the same seconds as the thesis' dh/dt / v
         trk = replace(trk, grade=np.where(np.isfinite(trk.grade), smooth.grade, np.nan))
@@ -783,7 +787,8 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
         "receivers_dropped": dropped, "utm_epsg": epsg, "gap_split_s": cfg.gap_split_s,
         "height": height, "moving_thresholds_mps": (V_ON_MPS, V_OFF_MPS),
         **alignment.as_dict(),
-        "kinematics": cfg.kinematics, **({} if smooth is None else kin_info(smooth)),
+        "kinematics": cfg.kinematics if kin_note is None else "thesis", "kinematics_note": kin_note,
+        **({} if smooth is None else kin_info(smooth)),
         "n_segments": g.n_segments, "n_seconds": int(frames.height),
         "n_seconds_with_fix": int(g.has_fix.sum()),
         "n_gps_flagged": int(frames["gps_ok"].not_().sum()),

@@ -370,7 +370,9 @@ SPECS_LIST: list[Table] = [
             X("n_gps_flagged", I64, "count", "seconds not gps_ok"),
             X("n_speed_from_positions", I64, "count", "seconds whose speed came from positions"),
             X("n_can_seconds", I64, "count", "seconds with a CAN wheel speed"),
-            X("kinematics", STR, "", "mission.toml `kinematics`: `smoother` or `thesis`"),
+            X("kinematics", STR, "", "the kinematics used: `smoother` or `thesis` (mission.toml "
+                                     "`kinematics`; `thesis` also where the smoother failed)"),
+            X("kinematics_note", STR, "", "why the smoother was not used although asked for"),
             X("kin_profile", STR, "", "the smoother's receiver noise prior (`autonomous`, `dgps`, "
                                       "`rtk`: mission.toml `receiver`, else by GGA fix quality)"),
             X("kin_fitted", BOOL, "", "the hyper-parameters below were fitted (maximum likelihood); "

@@ -247,7 +247,10 @@ def mission_uncertainty(frames: pl.DataFrame, power: pl.DataFrame, cfg, info: di
     im, wm = _rows(frames, sel_mov), sel_mov["w_s"].to_numpy()
     edges = np.asarray([float(b) for b in cfg.vehicle.duty_bins_kw])
     nb = len(edges) - 1
-    sampler = PowerSampler(frames, power, cfg, p, lag)
+    try:
+        sampler = PowerSampler(frames, power, cfg, p, lag)
+    except (np.linalg.LinAlgError, ValueError, FloatingPointError):  # no σ rather than no mission
+        return empty
     e_pos, e_neg, avg, share, duty = [], [], [], [], []
     for c, k in enumerate(range(0, n, DRAW_CHUNK)):
         P = sampler.draws(min(DRAW_CHUNK, n - k), np.random.default_rng([DRAW_SEED, c]))

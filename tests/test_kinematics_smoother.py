@@ -235,3 +235,26 @@ def test_receiver_profile_by_fix_quality():
     assert K.profile_for(np.array([2, 2, 1])).name == "dgps"
     assert K.profile_for(None).name == "autonomous"
     assert K.profile_for(np.array([1]), "rtk").name == "rtk"
+
+
+def test_a_failing_smoother_falls_back_to_the_thesis_filters(monkeypatch):
+    """Should the banded solve ever fail on some real log, the mission keeps its frames: the
+    thesis' filters, said in the info (never a lost mission)."""
+    import polars as pl
+
+    def boom(*a, **k):
+        raise np.linalg.LinAlgError("not positive definite")
+
+    monkeypatch.setattr(K, "smooth_kinematics", boom)
+    t = np.arange(60.0)
+    lat, lon, crs = _geo_circle(t, 1e6, 4.0)
+    n = t.size
+    fixes = pl.DataFrame({
+        "utc": pl.from_epoch(pl.Series((1.3e9 + t) * 1e6).cast(pl.Int64), time_unit="us"),
+        "lat_deg": lat, "lon_deg": lon, "alt_msl_m": 100.0 + 0.1 * t, "geoid_sep_m": None, "alt_hae_m": None,
+        "speed_mps": 4.0 + 0.2 * t, "course_deg": crs, "fix_quality": pl.Series([1] * n, dtype=pl.Int16),
+        "num_sats": pl.Series([9] * n, dtype=pl.Int16), "hdop": np.full(n, 1.0), "pdop": None, "vdop": None,
+        "source_file": "c", "line_no": pl.Series(range(n))})
+    r = build_frames(fixes, parse_mission({"vehicle": "equinox-2005", "gps_lag_s": 0.0}))
+    assert r.info["kinematics"] == "thesis" and "LinAlgError" in r.info["kinematics_note"]
+    assert np.allclose(r.frames["accel_mps2"].to_numpy().astype(float)[1:-1], 0.2, atol=1e-12)
