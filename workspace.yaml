@@ -3,3 +3,4 @@ load_from:
       module_name: pipelines.definitions
       attribute: defs
       working_directory: .
+      location_name: mobility-power

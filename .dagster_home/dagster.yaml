@@ -8,3 +8,5 @@ telemetry:
   enabled: false
 run_monitoring:
   enabled: true              # fails a mission run past its dagster/max_runtime tag (MOBILITY_MISSION_TIMEOUT_S)
+nux:
+  enabled: false             # no "join the community" dialog on the first visit of the UI

@@ -1,6 +1,7 @@
 """The Dagster code location: assets, checks, resources, the landing sensor, the roll-up schedule
 and the jobs. ``dagster dev`` in the project root loads this (see workspace.yaml)."""
 
+import datetime
 import json
 import os
 import time
@@ -17,6 +18,7 @@ from pipelines.ingest import MISSION_TIMEOUT_S, error_message, record_failure
 from resources import LakeResource, LandingResource, build_resources
 
 MAX_RUNS_PER_TICK = int(os.environ.get("MOBILITY_MAX_RUNS_PER_TICK", "10"))
+SENSOR_INTERVAL_S = int(os.environ.get("MOBILITY_SENSOR_INTERVAL_S", "30"))
 
 mission_job = dg.define_asset_job(
     "ingest_mission",
@@ -37,7 +39,7 @@ fleet_rollup_job = dg.define_asset_job(
 _hash_cache: dict = {}
 
 
-@dg.sensor(job=mission_job, minimum_interval_seconds=30, default_status=dg.DefaultSensorStatus.RUNNING)
+@dg.sensor(job=mission_job, minimum_interval_seconds=SENSOR_INTERVAL_S, default_status=dg.DefaultSensorStatus.RUNNING)
 def landing_sensor(context: dg.SensorEvaluationContext, landing: LandingResource, lake: LakeResource):
     """Scan the landing folder; add new missions as partitions; request a run for each new or
     changed mission (run key = partition key + fingerprint of the files' sizes and SHA-256), at most
@@ -67,34 +69,117 @@ def landing_sensor(context: dg.SensorEvaluationContext, landing: LandingResource
     )
 
 
-@dg.run_status_sensor(run_status=dg.DagsterRunStatus.SUCCESS, monitored_jobs=[mission_job],
-                      request_job=fleet_rollup_job, default_status=dg.DefaultSensorStatus.RUNNING,
-                      minimum_interval_seconds=30)
-def catalog_after_ingest(context: dg.RunStatusSensorContext):
-    """After a mission run succeeds, rebuild the catalog (at most one rebuild a minute: the run key
-    is the minute), so a table's first mission shows up in SQL without waiting for the schedule."""
-    minute = int(time.time() // 60)
-    return dg.RunRequest(run_key=f"catalog-{minute}")
+NOT_FINISHED = [dg.DagsterRunStatus.QUEUED, dg.DagsterRunStatus.NOT_STARTED, dg.DagsterRunStatus.STARTING,
+                dg.DagsterRunStatus.STARTED, dg.DagsterRunStatus.CANCELING]
+MISSION_ASSET_KEYS = frozenset(k for a in MISSION_ASSETS for k in a.keys)
+# a batch has ended when no mission run has been in progress for this long (longer than the landing
+# sensor's interval, so the gap between two of its ticks does not split a batch)
+QUIET_S = float(os.environ.get("MOBILITY_CATALOG_QUIET_S", str(SENSOR_INTERVAL_S + 15)))
+# ... or, under a steady stream of missions, when the oldest run not yet in the catalog is this old
+MAX_WAIT_S = float(os.environ.get("MOBILITY_CATALOG_MAX_WAIT_S", "600"))
 
 
-@dg.run_failure_sensor(monitored_jobs=[mission_job], request_job=fleet_rollup_job,
-                       default_status=dg.DefaultSensorStatus.RUNNING, minimum_interval_seconds=30)
-def mission_failed(context: dg.RunFailureSensorContext, landing: LandingResource, lake: LakeResource):
-    """A mission run failed (bad input, any exception, the run's time limit): write the mission's
-    ``missions`` row with status 'error' and the one-line message, as ``mobility ingest`` does, and
-    rebuild the catalog (the other missions are not affected)."""
-    key = context.partition_key or context.dagster_run.tags.get("dagster/partition")
+def is_mission_run(run: dg.DagsterRun) -> bool:
+    """A run that materialises per-mission assets: the ``ingest_mission`` job, or a run launched
+    from the UI (``__ASSET_JOB``, backfills) whose selection has a mission asset. ``mobility
+    ingest``'s in-process runs (``__ephemeral_asset_job__``) are left out: ingest records its
+    failures and rebuilds the catalog itself."""
+    if run.job_name.startswith("__ephemeral"):
+        return False
+    if run.job_name == mission_job.name:
+        return True
+    return bool(run.asset_selection and MISSION_ASSET_KEYS & set(run.asset_selection))
+
+
+def _failure_message(instance: dg.DagsterInstance, run: dg.DagsterRun, where: Path) -> str:
+    steps = [e.dagster_event for e in instance.all_logs(run.run_id, of_type=dg.DagsterEventType.STEP_FAILURE)
+             if e.dagster_event]
+    if steps:
+        return error_message(steps, where).splitlines()[0]
+    runs = [e for e in instance.all_logs(run.run_id, of_type=dg.DagsterEventType.RUN_FAILURE)]
+    why = (runs[-1].dagster_event.message if runs and runs[-1].dagster_event else None) or "no step failed"
+    return f"{where}: run failed: {why.splitlines()[0]}"
+
+
+def superseded(instance: dg.DagsterInstance, run: dg.DagsterRun) -> bool:
+    """Whether a later run of the same mission succeeded or is still going (its outcome, not this
+    failure, is the mission's state)."""
+    key = run.tags.get("dagster/partition")
+    later = instance.get_run_records(filters=dg.RunsFilter(
+        tags={"dagster/partition": key}, statuses=[dg.DagsterRunStatus.SUCCESS, *NOT_FINISHED]))
+    this = instance.get_run_record_by_id(run.run_id)
+    return any(r.create_timestamp > this.create_timestamp and is_mission_run(r.dagster_run) for r in later)
+
+
+def record_failed_run(instance: dg.DagsterInstance, run: dg.DagsterRun, landing_root: str,
+                      lake_root: str) -> str:
+    """Write the ``missions`` row (status 'error', one line, the counts ``record_failure`` finds) of
+    a failed mission run, as ``mobility ingest`` does, unless a later run of the mission superseded
+    it. Returns a line for the sensor's log."""
+    key = run.tags.get("dagster/partition")
     if not key:
-        return dg.SkipReason("failed run without a mission partition")
+        return f"run {run.run_id}: failed without a mission partition: nothing recorded"
+    if superseded(instance, run):
+        return f"{key}: run {run.run_id} failed, a later run of the mission superseded it"
     v, m = split_partition_key(key)
-    where = Path(landing.root) / v / m
-    events = context.get_step_failure_events()
-    msg = error_message(events, where) if events else \
-        f"{where}: run failed: {context.failure_event.message or 'no step failed'}"
-    problem = record_failure(lake.root, Mission(v, m, where), msg.splitlines()[0])
-    if problem:
-        context.log.error(problem)
-    return dg.RunRequest(run_key=f"catalog-after-failure-{context.dagster_run.run_id}")
+    where = Path(landing_root) / v / m
+    msg = _failure_message(instance, run, where)
+    problem = record_failure(lake_root, Mission(v, m, where), msg)
+    return problem or f"{key}: recorded as failed in missions: {msg}"
+
+
+@dg.sensor(job=fleet_rollup_job, minimum_interval_seconds=SENSOR_INTERVAL_S,
+           default_status=dg.DefaultSensorStatus.RUNNING)
+def after_mission_runs(context: dg.SensorEvaluationContext, landing: LandingResource, lake: LakeResource):
+    """After mission runs, however launched (the landing sensor, the UI's Materialize, backfills):
+
+    1. each failed run gets its mission's ``missions`` row with ``status = 'error'`` and the
+       one-line message (the run's failing step), as ``mobility ingest`` writes it;
+    2. **one** catalog refresh per batch: once no mission run (nor backfill) has been in progress
+       for MOBILITY_CATALOG_QUIET_S (default: the sensor interval + 15 s; a
+       backfill's queued runs count as in progress), one ``fleet_rollup`` run
+       covers every mission run finished since the last refresh; under a steady stream it refreshes
+       anyway when the oldest uncovered run finished MOBILITY_CATALOG_MAX_WAIT_S (600 s) ago.
+
+    Cursor: the update time of the last finished run seen, the end time of the oldest run the
+    catalog does not cover yet and of the last mission run. A new sensor starts with the runs of the
+    last hour."""
+    cur = json.loads(context.cursor) if context.cursor else {}
+    now = time.time()
+    seen_until = cur.get("seen_until", now - 3600)
+    pending_since = cur.get("pending_since")  # end time of the oldest finished run not covered
+    instance = context.instance
+    finished = instance.get_run_records(
+        filters=dg.RunsFilter(statuses=[dg.DagsterRunStatus.SUCCESS, dg.DagsterRunStatus.FAILURE,
+                                        dg.DagsterRunStatus.CANCELED],
+                              updated_after=datetime.datetime.fromtimestamp(seen_until, datetime.UTC)),
+        order_by="update_timestamp", ascending=True)
+    new = [r for r in finished if r.update_timestamp.timestamp() > seen_until and is_mission_run(r.dagster_run)]
+    for r in new:
+        if r.dagster_run.status == dg.DagsterRunStatus.FAILURE:
+            context.log.info(record_failed_run(instance, r.dagster_run, landing.root, lake.root))
+        pending_since = min(pending_since or r.end_time or now, r.end_time or now)
+    if finished:
+        seen_until = max(seen_until, finished[-1].update_timestamp.timestamp())
+    last_end = max([r.end_time or 0.0 for r in new] + [cur.get("last_end", 0.0)])
+    state = {"seen_until": seen_until, "pending_since": pending_since, "last_end": last_end}
+    if pending_since is None:
+        return dg.SensorResult(skip_reason="no mission run finished since the last catalog refresh",
+                               cursor=json.dumps(state))
+    active = [r for r in instance.get_runs(filters=dg.RunsFilter(statuses=list(NOT_FINISHED)))
+              if is_mission_run(r)]
+    quiet_for = now - last_end
+    overdue = now - pending_since >= MAX_WAIT_S
+    if (active or quiet_for < QUIET_S) and not overdue:
+        why = (f"{len(active)} mission run(s) in progress" if active else
+               f"the last mission run ended {quiet_for:.0f} s ago")
+        return dg.SensorResult(skip_reason=f"catalog refresh waits for the batch to end ({why})",
+                               cursor=json.dumps(state))
+    state["pending_since"] = None
+    return dg.SensorResult(
+        run_requests=[dg.RunRequest(run_key=f"catalog-{seen_until:.6f}",
+                                    tags={"mobility/reason": "overdue" if overdue else "batch ended"})],
+        cursor=json.dumps(state))
 
 
 fleet_rollup_schedule = dg.ScheduleDefinition(
@@ -108,7 +193,7 @@ def make_definitions(landing: str | None = None, lake: str | None = None) -> dg.
     return dg.Definitions(
         assets=[*MISSION_ASSETS, fleet_catalog],
         resources=build_resources(landing, lake),
-        sensors=[landing_sensor, catalog_after_ingest, mission_failed],
+        sensors=[landing_sensor, after_mission_runs],
         schedules=[fleet_rollup_schedule],
         jobs=[mission_job, fleet_rollup_job],
     )

@@ -90,11 +90,11 @@ def test_validation_table_trimble_patrol_beats_the_thesis(demo):
     assert trimble["ape_avg_positive"][0] < 0.20  # thesis, Trimble 132: 20 %
 
 
-def _readme_blocks(lang: str) -> list[str]:
+def _readme_blocks(lang: str, doc: str = "README.md") -> list[str]:
     import re
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    text = (Path(__file__).resolve().parent.parent / doc).read_text(encoding="utf-8")
     return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.S)
 
 
@@ -111,6 +111,17 @@ def test_readme_sql_examples_run_as_written_against_the_demo_output(demo, demo_b
         assert cli(["sql", "--lake", str(lake), "-c", s]) == 0, s
         out = capsys.readouterr().out
         assert "│" in out, (s, out)
+        assert demo[3].sql(s).fetchall(), s
+
+
+def test_schema_doc_sql_examples_return_rows_on_the_demo_output(demo):
+    """Every example query of docs/SCHEMA.md names tables, columns and missions the demo has: each
+    returns rows on the demo's catalog."""
+    from pipelines.cli import _sql_statements
+
+    stmts = [s for block in _readme_blocks("sql", "docs/SCHEMA.md") for s in _sql_statements(block)]
+    assert len(stmts) >= 4
+    for s in stmts:
         assert demo[3].sql(s).fetchall(), s
 
 

@@ -186,30 +186,28 @@ def test_the_catalog_error_is_one_line_and_the_missions_stay(tmp_path, monkeypat
 
 
 @pytest.mark.slow
-def test_failed_run_in_dagster_records_the_mission_row(tmp_path, faults, straight_mission):
+def test_failed_run_in_dagster_records_the_mission_row(tmp_path, faults, straight_mission, monkeypatch):
     """The Dagster run path (the sensor's runs, the UI): a failed mission run gets its missions
-    row from the run-failure sensor, as `mobility ingest` writes it, and a catalog rebuild."""
-    from pipelines.definitions import make_definitions, mission_failed
+    row from the sensor `after_mission_runs`, as `mobility ingest` writes it, and a catalog rebuild
+    once no mission run is in progress (one per batch: tests/test_sensor_after_runs.py)."""
+    import pipelines.definitions as d
     from resources import LakeResource, LandingResource
 
     landing, lake = tmp_path / "landing", tmp_path / "lake"
-    d = straight_mission(landing, "veh", "boom", n=30)
-    (d / "mission.toml").write_text('vehicle = "equinox-2005"\nsite = "boom"\n')
-    defs = make_definitions(str(landing), str(lake))
+    dd = straight_mission(landing, "veh", "boom", n=30)
+    (dd / "mission.toml").write_text('vehicle = "equinox-2005"\nsite = "boom"\n')
+    defs = d.make_definitions(str(landing), str(lake))
+    monkeypatch.setattr(d, "QUIET_S", 0.0)
     with dg.instance_for_test() as instance:
         instance.add_dynamic_partitions("missions", ["veh.boom"])
         res = defs.resolve_job_def("ingest_mission").execute_in_process(
             partition_key="veh.boom", instance=instance, raise_on_error=False)
         assert not res.success
-        failure = next(e for e in res.all_events if e.event_type == dg.DagsterEventType.RUN_FAILURE)
-        ctx = dg.build_run_status_sensor_context(
-            sensor_name="mission_failed", dagster_event=failure, dagster_instance=instance,
-            dagster_run=res.dagster_run, partition_key="veh.boom",
-            resources={"landing": LandingResource(root=str(landing)), "lake": LakeResource(root=str(lake))},
-        ).for_run_failure()
-        req = mission_failed(ctx)
-    assert isinstance(req, dg.RunRequest)  # the catalog rebuild
+        ctx = dg.build_sensor_context(instance=instance, resources={
+            "landing": LandingResource(root=str(landing)), "lake": LakeResource(root=str(lake))})
+        result = d.after_mission_runs(ctx)
+    assert len(result.run_requests) == 1  # the catalog rebuild
     row = Lake(str(lake)).read("missions", "veh", "boom").row(0, named=True)
     assert row["status"] == "error"
-    assert row["error"] == f"{d}: step power_1hz failed: RuntimeError: injected fault"
+    assert row["error"] == f"{dd}: step power_1hz failed: RuntimeError: injected fault"
     assert row["vehicle_type"] == "suv" and row["site"] == "boom"
