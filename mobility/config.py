@@ -12,12 +12,13 @@ from __future__ import annotations
 import datetime as dt
 import re
 import tomllib
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 from mobility.errors import InputError
 from mobility.resistance import MR_MODELS
+from mobility.validate import Range, bins, known_keys, number, table
 from mobility.vehicles import Vehicle, load_vehicle
 
 ID_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")  # always fullmatch (a trailing \n passes $)
@@ -96,15 +97,29 @@ MISSION_DEFAULTS = _field_defaults(MissionConfig)
 ATMOSPHERE_DEFAULTS = _field_defaults(Atmosphere)
 
 
-def _float(src, d, key, default, positive=False):
+# The allowed range of every numeric key (mobility.validate): physical limits with a margin.
+MISSION_RANGES = {
+    "gps_lag_s": Range(-30.0, 30.0, "s"),
+    "elevation_filter_s": Range(0.0, 600.0, "s", lo_open=True),
+    "ci_kpa": Range(0.0, 100000.0, "kPa", lo_open=True),
+    "hdop_max": Range(0.0, 100.0, "", lo_open=True),
+    "min_sats": Range(0, 64, "satellites", integer=True),
+    "drawbar_n": Range(-1e7, 1e7, "N"),
+    "drawbar_angle_deg": Range(-90.0, 90.0, "deg"),
+    "gap_split_s": Range(0.0, 86400.0, "s", lo_open=True),
+    "uncertainty_draws": Range(0, 10000, "draws", integer=True),
+    "atmosphere.pressure_kpa": Range(1.0, 200.0, "kPa"),
+    "atmosphere.temperature_c": Range(-100.0, 100.0, "°C"),  # not below absolute zero, nor boiling
+    "atmosphere.air_density_kg_m3": Range(0.0, 5.0, "kg/m³", lo_open=True),
+}
+ATMOSPHERE_KEYS = ("pressure_kpa", "temperature_c", "air_density_kg_m3")
+
+
+def _float(src, d, key, default, prefix: str = ""):
+    """``d[key]`` checked against ``MISSION_RANGES[prefix + key]``, or ``default`` when absent."""
     if key not in d:
         return default
-    v = d[key]
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise InputError(src, f"'{key}' must be a number, got {v!r}")
-    if positive and v <= 0:
-        raise InputError(src, f"'{key}' must be > 0, got {v}")
-    return float(v)
+    return number(src, prefix + key, d[key], MISSION_RANGES[prefix + key])
 
 
 def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig:
@@ -136,6 +151,7 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
     elif isinstance(lag, bool) or not isinstance(lag, int | float):
         raise InputError(src, f"'gps_lag_s' must be a number of seconds or \"auto\", got {lag!r}")
     else:
+        lag = number(src, "gps_lag_s", lag, MISSION_RANGES["gps_lag_s"])
         lag_source = "config" if "gps_lag_s" in d else "default"
     mr = d.get("motion_resistance", D["motion_resistance"])
     if mr not in MR_MODELS:
@@ -149,19 +165,16 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
     receiver = d.get("receiver")
     if receiver is not None and receiver not in RECEIVER_PROFILES:
         raise InputError(src, f"'receiver' must be one of {RECEIVER_PROFILES}, got {receiver!r}")
-    draws = d.get("uncertainty_draws", D["uncertainty_draws"])
-    if isinstance(draws, bool) or not isinstance(draws, int) or not 0 <= draws <= 10000:
-        raise InputError(src, f"'uncertainty_draws' must be an integer 0-10000, got {draws!r}")
+    draws = _float(src, d, "uncertainty_draws", D["uncertainty_draws"])
     soil = d.get("soil", D["soil"])
     if soil not in ("fine", "coarse"):
         raise InputError(src, f"'soil' must be \"fine\" or \"coarse\", got {soil!r}")
-    atm = d.get("atmosphere", {}) or {}
-    if not isinstance(atm, dict):
-        raise InputError(src, "'atmosphere' must be a table")
+    atm = table(src, "atmosphere", d.get("atmosphere", {}) or {})
+    known_keys(src, "[atmosphere]", atm, ATMOSPHERE_KEYS)
     atmosphere = Atmosphere(
-        pressure_kpa=_float(src, atm, "pressure_kpa", A["pressure_kpa"], positive=True),
-        temperature_c=_float(src, atm, "temperature_c", A["temperature_c"]),
-        air_density_kg_m3=_float(src, atm, "air_density_kg_m3", A["air_density_kg_m3"], positive=True),
+        pressure_kpa=_float(src, atm, "pressure_kpa", A["pressure_kpa"], "atmosphere."),
+        temperature_c=_float(src, atm, "temperature_c", A["temperature_c"], "atmosphere."),
+        air_density_kg_m3=_float(src, atm, "air_density_kg_m3", A["air_density_kg_m3"], "atmosphere."),
     )
     can = d.get("can", {}) or {}
     if not isinstance(can, dict):
@@ -172,9 +185,15 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
             raise InputError(src, "'drawbar_n' names a CAN signal and [can] drawbar_n names another")
         can = {**can, "drawbar_n": drawbar}
         d = {**d, "drawbar_n": D["drawbar_n"]}
+    for k in ("site", "notes", "description"):
+        if d.get(k) is not None and not isinstance(d[k], str):
+            raise InputError(src, f"'{k}' must be a string, got {d[k]!r}")
     site = d.get("site")
-    if site is not None and not isinstance(site, str):
-        raise InputError(src, f"'site' must be a string, got {site!r}")
+    allow = d.get("allow_no_checksum", D["allow_no_checksum"])
+    if not isinstance(allow, bool):
+        raise InputError(src, f"'allow_no_checksum' must be true or false, got {allow!r}")
+    if "duty_bins_kw" in d:  # the mission's own duty-cycle bins replace the vehicle's
+        vehicle = replace(vehicle, duty_bins_kw=bins(src, "duty_bins_kw", d["duty_bins_kw"]))
     return MissionConfig(
         vehicle=vehicle,
         vehicle_ref=vref if isinstance(vref, str) else str(vref.get("base", vref.get("id", "inline"))),
@@ -182,12 +201,12 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
         date=date,
         gps_lag_s=float(lag),
         gps_lag_source=lag_source,
-        elevation_filter_s=_float(src, d, "elevation_filter_s", D["elevation_filter_s"], positive=True),
-        ci_kpa=_float(src, d, "ci_kpa", D["ci_kpa"], positive=True),
+        elevation_filter_s=_float(src, d, "elevation_filter_s", D["elevation_filter_s"]),
+        ci_kpa=_float(src, d, "ci_kpa", D["ci_kpa"]),
         soil=soil,
         motion_resistance=mr,
-        hdop_max=_float(src, d, "hdop_max", D["hdop_max"], positive=True),
-        min_sats=int(_float(src, d, "min_sats", D["min_sats"])),
+        hdop_max=_float(src, d, "hdop_max", D["hdop_max"]),
+        min_sats=_float(src, d, "min_sats", D["min_sats"]),
         drawbar_n=_float(src, d, "drawbar_n", D["drawbar_n"]),
         drawbar_angle_deg=_float(src, d, "drawbar_angle_deg", D["drawbar_angle_deg"]),
         atmosphere=atmosphere,
@@ -196,8 +215,8 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
         kinematics=kin,
         receiver=receiver,
         uncertainty_draws=draws,
-        allow_no_checksum=bool(d.get("allow_no_checksum", D["allow_no_checksum"])),
-        gap_split_s=_float(src, d, "gap_split_s", D["gap_split_s"], positive=True),
+        allow_no_checksum=allow,
+        gap_split_s=_float(src, d, "gap_split_s", D["gap_split_s"]),
     )
 
 

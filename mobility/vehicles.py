@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from typing import Any
 
 from mobility.errors import InputError
+from mobility.validate import Range, known_keys, number
+from mobility.validate import bins as validate_bins
 
 G_MPS2 = 9.81  # gravitational acceleration used by the thesis (Bozdech 2011, Sec. 4.3.1) and FASTSim
 
@@ -146,22 +148,80 @@ _FIELD_TYPES = {
 }
 
 
+def _pos(hi: float, unit: str = "") -> Range:
+    return Range(0.0, hi, unit, lo_open=True)
+
+
+# The allowed range of every numeric vehicle key (mobility.validate): physical limits with a margin
+# (the heaviest land vehicles are under 1000 t; no wheeled vehicle's tire is 10 m across).
+VEHICLE_RANGES = {
+    "mass_kg": _pos(1e6, "kg"), "frontal_area_m2": _pos(100.0, "m²"), "drag_coefficient": _pos(3.0),
+    "rolling_radius_m": _pos(5.0, "m"), "crr": _pos(1.0), "final_drive": _pos(100.0),
+    "drivetrain_efficiency": Range(0.0, 1.0, lo_open=True), "wheel_inertia_kg_m2": Range(0.0, 1e4, "kg·m²"),
+    "max_accel_mps2": _pos(100.0, "m/s²"), "max_speed_mps": _pos(300.0, "m/s"),
+    "mass_kg_sd": Range(0.0, 1e6, "kg"), "crr_sd": Range(0.0, 1.0), "drag_coefficient_sd": Range(0.0, 3.0),
+    "frontal_area_m2_sd": Range(0.0, 100.0, "m²"),
+    # [[axles]] and [axles.tire]
+    "x_m": Range(-100.0, 100.0, "m"), "track_m": _pos(20.0, "m"), "wheels": Range(1, 64, "wheels", integer=True),
+    "load_share": Range(0.0, 1.0, lo_open=True),
+    "width_m": _pos(5.0, "m"), "diameter_m": _pos(10.0, "m"), "section_height_m": _pos(5.0, "m"),
+    "deflection_m": Range(0.0, 5.0, "m"), "inflation_kpa": _pos(5000.0, "kPa"),
+    # [[gears]]
+    "gear": Range(-10, 64, "", integer=True), "ratio": _pos(100.0), "efficiency": Range(0.0, 1.0, lo_open=True),
+    "gamma": Range(0.0, 10.0),
+    # [engine] and [accessory]
+    "max_power_kw": _pos(1e5, "kW"), "max_power_rpm": _pos(1e5, "rpm"), "max_torque_nm": _pos(1e6, "N·m"),
+    "max_torque_rpm": _pos(1e5, "rpm"), "idle_rpm": _pos(1e5, "rpm"), "max_rpm": _pos(1e5, "rpm"),
+    "kw_per_rpm": Range(-10.0, 10.0, "kW/rpm"), "kw": Range(-1e4, 1e4, "kW"),
+    "gps_antenna_m": Range(-100.0, 100.0, "m"),
+}
+ENGINE_KEYS = tuple(f.name for f in fields(Engine))
+ACCESSORY_KEYS = tuple(f.name for f in fields(Accessory))
+GEAR_KEYS = ("gear", "ratio", "efficiency", "gamma")
+
+
 def _num(src: str, table: dict, key: str, *, required: bool = True, positive: bool = True,
-         default: float | None = None) -> float | None:
+         default: float | None = None, where: str = "") -> float | None:
+    """``table[key]`` checked against ``VEHICLE_RANGES[key]`` (``where``: the key's table path);
+    ``default`` when absent and not ``required``. (``positive`` is implied by the ranges.)"""
     if key not in table:
         if required:
-            raise InputError(src, f"vehicle: missing required key '{key}'")
+            raise InputError(src, f"vehicle: missing required key '{where}{key}'")
         return default
-    v = table[key]
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise InputError(src, f"vehicle: '{key}' must be a number, got {v!r}")
-    v = float(v)
-    if positive and not v > 0:
-        raise InputError(src, f"vehicle: '{key}' must be > 0, got {v}")
-    return v
+    return number(src, f"vehicle.{where}{key}", table[key], VEHICLE_RANGES[key])
 
 
 SD_KEYS = ("mass_kg_sd", "crr_sd", "drag_coefficient_sd", "frontal_area_m2_sd")
+
+
+def _gears(src: str, raw: Any) -> tuple[Gear, ...]:
+    """``[[gears]]``: tables of gear (integer, unique), ratio > 0, efficiency in (0, 1], gamma ≥ 0."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, list):
+        raise InputError(src, f"vehicle: 'gears' must be a list of [[gears]] tables, got {raw!r}")
+    out = []
+    for i, g in enumerate(raw):
+        where = f"gears[{i}]."
+        if not isinstance(g, dict):
+            raise InputError(src, f"vehicle: 'gears[{i}]' must be a table, got {g!r}")
+        known_keys(src, f"vehicle.gears[{i}]", g, GEAR_KEYS)
+        out.append(Gear(gear=_num(src, g, "gear", where=where), ratio=_num(src, g, "ratio", where=where),
+                        efficiency=_num(src, g, "efficiency", where=where),
+                        gamma=_num(src, g, "gamma", required=False, default=0.0, where=where)))
+    nums = [g.gear for g in out]
+    if len(set(nums)) != len(nums):
+        raise InputError(src, f"vehicle: gear numbers must be unique, got {nums}")
+    return tuple(sorted(out, key=lambda g: g.gear))
+
+
+def _subtable(src: str, d: dict, key: str, keys: tuple[str, ...]) -> dict[str, float]:
+    """``[engine]`` / ``[accessory]``: only ``keys``, each a number in its range."""
+    t = d.get(key, {}) or {}
+    if not isinstance(t, dict):
+        raise InputError(src, f"vehicle: '{key}' must be a table, got {t!r}")
+    known_keys(src, f"vehicle.{key}", t, keys)
+    return {k: _num(src, t, k, where=f"{key}.") for k in t}
 
 
 def vehicle_from_dict(d: dict[str, Any], src: str = "<vehicle>", vid: str | None = None) -> Vehicle:
@@ -181,51 +241,44 @@ def vehicle_from_dict(d: dict[str, Any], src: str = "<vehicle>", vid: str | None
         raise InputError(src, "vehicle: needs at least one [[axles]] table")
     axles = []
     for i, a in enumerate(axles_raw):
-        where = f"axles[{i}]"
+        where = f"axles[{i}]."
+        if not isinstance(a, dict):
+            raise InputError(src, f"vehicle: 'axles[{i}]' must be a table, got {a!r}")
         t = a.get("tire")
         if not isinstance(t, dict):
-            raise InputError(src, f"vehicle: {where} needs a [axles.tire] table")
-        try:
-            tire = Tire(
-                width_m=_num(src, t, "width_m"),
-                diameter_m=_num(src, t, "diameter_m"),
-                section_height_m=_num(src, t, "section_height_m"),
-                deflection_m=_num(src, t, "deflection_m", positive=False, default=0.0, required=False),
-                inflation_kpa=_num(src, t, "inflation_kpa", required=False),
-            )
-            if tire.deflection_m >= tire.section_height_m:
-                raise InputError(src, f"vehicle: {where} tire deflection_m must be < section_height_m")
-            axle = Axle(
-                x_m=_num(src, a, "x_m", positive=False),
-                track_m=_num(src, a, "track_m"),
-                wheels=int(_num(src, a, "wheels")),
-                steered=bool(a.get("steered", False)),
-                driven=bool(a.get("driven", False)),
-                load_share=_num(src, a, "load_share"),
-                tire=tire,
-            )
-        except InputError as e:
-            raise InputError(src, e.message.replace("vehicle:", f"vehicle {where}:")) from None
-        axles.append(axle)
-    for k in SD_KEYS:
-        if k in d and (isinstance(d[k], bool) or not isinstance(d[k], int | float) or d[k] < 0):
-            raise InputError(src, f"vehicle: '{k}' must be a number >= 0 (a standard deviation), got {d[k]!r}")
+            raise InputError(src, f"vehicle: axles[{i}] needs a [axles.tire] table")
+        tw = f"{where}tire."
+        tire = Tire(
+            width_m=_num(src, t, "width_m", where=tw),
+            diameter_m=_num(src, t, "diameter_m", where=tw),
+            section_height_m=_num(src, t, "section_height_m", where=tw),
+            deflection_m=_num(src, t, "deflection_m", default=0.0, required=False, where=tw),
+            inflation_kpa=_num(src, t, "inflation_kpa", required=False, where=tw),
+        )
+        if tire.deflection_m >= tire.section_height_m:
+            raise InputError(src, f"vehicle: axles[{i}] tire deflection_m must be < section_height_m")
+        axles.append(Axle(
+            x_m=_num(src, a, "x_m", where=where),
+            track_m=_num(src, a, "track_m", where=where),
+            wheels=_num(src, a, "wheels", where=where),
+            steered=bool(a.get("steered", False)),
+            driven=bool(a.get("driven", False)),
+            load_share=_num(src, a, "load_share", where=where),
+            tire=tire,
+        ))
     share = sum(a.load_share for a in axles)
     if abs(share - 1.0) > 1e-6:
         raise InputError(src, f"vehicle: axle load_share values sum to {share:.4f}, must sum to 1")
-    gears = []
-    for g in d.get("gears", []) or []:
-        gears.append(Gear(gear=int(g["gear"]), ratio=float(g["ratio"]),
-                          efficiency=float(g["efficiency"]), gamma=float(g.get("gamma", 0.0))))
-        if not 0 < gears[-1].efficiency <= 1:
-            raise InputError(src, f"vehicle: gear {g['gear']} efficiency must be in (0, 1]")
-    bins = d.get("duty_bins_kw")
-    if bins is not None:
-        bins = [(-math.inf if b == "-inf" else math.inf if b == "inf" else float(b)) for b in bins]
-        if any(b2 <= b1 for b1, b2 in zip(bins, bins[1:])):
-            raise InputError(src, "vehicle: duty_bins_kw must increase")
-    eng = d.get("engine", {}) or {}
-    acc = d.get("accessory", {}) or {}
+    gears = _gears(src, d.get("gears"))
+    bins = None
+    if d.get("duty_bins_kw") is not None:
+        bins = validate_bins(src, "vehicle.duty_bins_kw", d["duty_bins_kw"])
+    eng = _subtable(src, d, "engine", ENGINE_KEYS)
+    acc = _subtable(src, d, "accessory", ACCESSORY_KEYS)
+    antenna = d.get("gps_antenna_m", (0.0, 0.0, 0.0))
+    if not isinstance(antenna, list | tuple) or len(antenna) != 3:
+        raise InputError(src, f"vehicle: 'gps_antenna_m' must be [x, y, z] in m, got {antenna!r}")
+    antenna = tuple(_num(src, {"gps_antenna_m": x}, "gps_antenna_m") for x in antenna)
     return Vehicle(
         id=str(d.get("id", vid or "inline")),
         name=str(d.get("name", vid or "inline vehicle")),
@@ -237,18 +290,18 @@ def vehicle_from_dict(d: dict[str, Any], src: str = "<vehicle>", vid: str | None
         rolling_radius_m=_num(src, d, "rolling_radius_m", required=False),
         crr=_num(src, d, "crr", required=False),
         final_drive=_num(src, d, "final_drive", required=False),
-        gears=tuple(sorted(gears, key=lambda g: g.gear)),
+        gears=gears,
         drivetrain_efficiency=_num(src, d, "drivetrain_efficiency", required=False, default=0.9),
-        wheel_inertia_kg_m2=_num(src, d, "wheel_inertia_kg_m2", required=False, positive=False),
+        wheel_inertia_kg_m2=_num(src, d, "wheel_inertia_kg_m2", required=False),
         max_accel_mps2=_num(src, d, "max_accel_mps2", required=False, default=6.0),
         max_speed_mps=_num(src, d, "max_speed_mps", required=False),
         tracked=bool(d.get("tracked", False)),
-        engine=Engine(**{k: float(v) for k, v in eng.items()}),
-        accessory=Accessory(**{k: float(v) for k, v in acc.items()}),
-        duty_bins_kw=tuple(bins) if bins is not None else tuple(THESIS_BINS_KW),
-        gps_antenna_m=tuple(float(x) for x in d.get("gps_antenna_m", (0.0, 0.0, 0.0))),
+        engine=Engine(**eng),
+        accessory=Accessory(**acc),
+        duty_bins_kw=bins if bins is not None else tuple(THESIS_BINS_KW),
+        gps_antenna_m=antenna,
         sources=tuple(d.get("sources", ())),
-        **{k: _num(src, d, k, required=False, positive=False, default=0.0) for k in SD_KEYS},
+        **{k: _num(src, d, k, required=False, default=0.0) for k in SD_KEYS},
     )
 
 
@@ -262,6 +315,17 @@ def list_vehicles() -> list[str]:
 
 
 def _raw(name: str) -> tuple[dict, str]:
+    """A catalog entry's table. ``name`` must be one of ``list_vehicles()`` exactly: a path
+    ("../x", "/tmp/x") never reaches the file system (a mission cannot load other TOML files)."""
+    if not isinstance(name, str) or name not in list_vehicles():
+        import difflib
+
+        near = difflib.get_close_matches(str(name), list_vehicles(), n=3, cutoff=0.3)
+        hint = f"; did you mean {near}?" if near else f"; known: {list_vehicles()}"
+        what = "a path, not a catalog name" if any(c in str(name) for c in "/\\") or str(name).endswith(".toml") \
+            else "unknown vehicle"
+        raise InputError(None, f"{what} '{name}': vehicles come from the catalog (mobility/vehicles/) or an "
+                         f"inline [vehicle] table{hint}")
     p = _catalog_dir() / f"{name}.toml"
     if not p.is_file():
         import difflib

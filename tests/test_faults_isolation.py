@@ -1,6 +1,7 @@
 """Fault injection through the ingest (issue 17): one bad mission never costs the fleet.
 
-Each bad mission - a bad value in mission.toml, a FIFO, a dangling link, a link to /dev/zero, an
+Each bad mission - a bad value in mission.toml (NaN, bins that are not numbers, an unknown
+[vehicle.engine] key, a gear without `gear`), a FIFO, a dangling link, a link to /dev/zero, an
 unexpected exception in a step, a full disk, a hang past the time limit, malformed TOML, an
 unknown vehicle - fails alone: its ``missions`` row has status 'error' and one line naming the
 file or the mission folder, the other missions go on, the catalog is rebuilt, the exit code says
@@ -37,7 +38,13 @@ def _bad_cases(straight_mission, landing: Path, tmp: Path) -> dict[str, str]:
 
     expect = {}
     mk("b-nan", 'vehicle = "equinox-2005"\nmin_sats = nan\n')
-    expect["b-nan"] = str(landing / "b-nan" / "m")
+    expect["b-nan"] = "mission.toml: 'min_sats' must be an integer in [0, 64] satellites, got nan"
+    mk("b-bins", 'vehicle = "equinox-2005"\nduty_bins_kw = ["a"]\n')
+    expect["b-bins"] = "'duty_bins_kw' must be a list of at least two increasing edges"
+    mk("b-engine", '[vehicle]\nbase = "equinox-2005"\n[vehicle.engine]\nturbo = true\n')
+    expect["b-engine"] = "unknown key(s) ['turbo'] in vehicle.engine"
+    mk("b-gear", '[vehicle]\nbase = "equinox-2005"\n[[vehicle.gears]]\nratio = 3.0\nefficiency = 0.9\n')
+    expect["b-gear"] = "missing required key 'gears[0].gear'"
     os.mkfifo(mk("c-fifo") / "more.nmea")
     expect["c-fifo"] = "more.nmea: a named pipe (FIFO), not a regular file"
     os.symlink(tmp / "gone.nmea", mk("d-dangling") / "gone.nmea")
