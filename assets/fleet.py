@@ -12,6 +12,6 @@ def fleet_catalog(context: dg.AssetExecutionContext, lake: LakeResource):
     """``<lake>/fleet.duckdb``: a view per table over the Parquet lake and the fleet duty-cycle
     views. Rebuilt in a temp file and renamed into place; in the ``catalog`` pool (limit 1), so only
     one process ever writes it. Readers open it read-only."""
-    stats = lake.rebuild_catalog()
+    stats = lake.refresh_catalog()
     return dg.MaterializeResult(metadata={k: (dg.MetadataValue.json(v) if isinstance(v, dict | list)
                                               else dg.MetadataValue.text(str(v))) for k, v in stats.items()})

@@ -1,42 +1,39 @@
-"""The DuckDB catalog of the lake (CONTRACT.md §4): ``<lake>/fleet.duckdb``.
+"""The DuckDB catalog of the lake: ``<lake>/fleet.duckdb``, views over the tables' current snapshots.
 
-It holds no data, only views:
+It holds no data, only views (DuckDB reads the Delta tables' Parquet files itself, by explicit
+file lists; no DuckDB extension is needed):
 
-- one view per lake table, ``SELECT * FROM read_parquet('<lake>/<table>/*/*/data.parquet',
-  union_by_name=true, hive_partitioning=false)``. ``vehicle_id`` and ``mission_id`` come from the
-  files' own columns (the lake writer puts them there), not from the folder names. A view stores its
-  absolute glob, so **a new mission's files are seen by the next query without any rebuild**; a
-  rebuild is needed only when a table gets its first file (or a new table appears).
-- a table of ``mobility.schemas.TABLES`` (or ``missions``) with no file yet gets an **empty view
-  with the schema's columns** (zero rows), so SQL written against it and the fleet views below
-  always bind. It starts showing rows after the next rebuild.
+- ``_published_current``: the current version of every (table_name, vehicle_id, mission_id), from
+  the publish log's files (``mobility.lake``).
+- one view per lake table, over the files of the table's Delta snapshot, keeping only the rows of
+  the current versions (a semi-join on ``_published_current``), without the ``_version`` column, with
+  the contract's dtypes. The file list of ``_published`` is taken *before* the tables' lists, and
+  rows are only appended, so every version the catalog shows as current has all its rows in the
+  listed files: a reader sees each mission whole, before or after a publish, never half of it.
+- a table of ``mobility.schemas.TABLES`` (or ``missions``) without a Delta table yet gets an empty
+  view with the schema's columns, so SQL written against it and the fleet views always bind.
 - fleet views, time-weighted (shares are Σ seconds of a bin / Σ seconds of the group, never an
-  average of per-mission shares):
+  average of per-mission shares): ``fleet_duty_cycle_by_vehicle`` (vehicle_id, vehicle_type,
+  bin_lo_kw, bin_hi_kw, seconds, share, vehicles, missions), ``fleet_duty_cycle_by_vehicle_type``,
+  ``fleet_duty_cycle_by_site`` and ``fleet_mission_summary`` (mission_summary + vehicle_type, site).
+  ``duty_cycle`` is LEFT JOINed with ``missions``; a mission without a value counts as ``'unknown'``.
 
-  * ``fleet_duty_cycle_by_vehicle``: vehicle_id, vehicle_type, bin_lo_kw, bin_hi_kw, seconds,
-    share, missions.
-  * ``fleet_duty_cycle_by_vehicle_type``: vehicle_type, bin_lo_kw, bin_hi_kw, seconds, share,
-    vehicles, missions.
-  * ``fleet_duty_cycle_by_site``: site, bin_lo_kw, bin_hi_kw, seconds, share, vehicles, missions.
-  * ``fleet_mission_summary``: every mission_summary column plus vehicle_type and site.
+Paths in the views are **relative to the lake** (``<table>/<file>.parquet``) and resolved through
+DuckDB's ``file_search_path``, which :func:`connect` sets to the lake: a copied or moved lake works.
+From the DuckDB CLI: ``cd <lake> && duckdb -readonly fleet.duckdb`` (or ``SET file_search_path``).
+Identifiers are quoted.
 
-  ``duty_cycle`` is joined with ``missions`` on (vehicle_id, mission_id) with a LEFT JOIN; a
-  mission without a ``missions`` row (or without a value) counts as vehicle_type / site
-  ``'unknown'``. Missions whose bins differ (different vehicle classes) fall into different
-  (bin_lo_kw, bin_hi_kw) rows; compare duty cycles within one vehicle type.
-
-:func:`ensure_catalog` rebuilds only when a table got its first file (O(tables), not O(fleet)): call
-it after each mission. :func:`rebuild_catalog` always rebuilds (DuckDB reads every file's footer to
-bind the union_by_name views, so it grows with the fleet).
+New missions become visible at the next refresh: :func:`ensure_catalog` (what a pipeline calls after
+each publish) rebuilds only if some table's Delta version changed since the catalog was built
+(``_catalog`` records them), and the rebuild costs O(tables + files), not O(rows): compaction
+(``Lake.maintain``) keeps the file count bounded. :func:`rebuild_catalog` always rebuilds.
 
 The catalog is built in a temporary file beside ``fleet.duckdb`` and moved onto it with
 ``os.replace``: a reader holding a read-only connection to the old file keeps working (it holds the
-old inode); new connections see the new file. Open it with :func:`connect` (read-only; it attaches
-the file to a fresh in-memory database, so a process that already had the old catalog open does not
-get DuckDB's cached instance of the old file).
-
-For an fsspec (remote) lake the catalog is built locally and uploaded; :func:`connect` downloads it
-and registers the lake's fsspec filesystem with DuckDB so the views can read the remote files.
+old inode; vacuum keeps the files of the snapshot the current catalog lists, and any file for
+``retention_hours``); new connections see the new file. For an object-store lake the catalog is
+built locally and uploaded; :func:`connect` downloads it and registers the lake's fsspec filesystem
+with DuckDB.
 """
 from __future__ import annotations
 
@@ -44,59 +41,61 @@ import os
 import shutil
 import tempfile
 import time
+import uuid
 
 import duckdb
+import polars as pl
 
-from mobility.io import temp_path
-from mobility.lake import Lake, check_table
+from mobility.lake import PUBLISHED, VERSION_COL, Lake, check_table, contract_dtypes
 from mobility.schemas import TABLES
 
 CATALOG_FILE = "fleet.duckdb"
+CURRENT_VIEW = "_published_current"
 
 # Columns of the `missions` table that the fleet views need (written by the ingest stage).
 MISSIONS_MIN = {
-    "vehicle_type": "VARCHAR",
-    "site": "VARCHAR",
-    "start_utc": "TIMESTAMP",
-    "end_utc": "TIMESTAMP",
-    "status": "VARCHAR",
-}
-
-_PL_TO_DUCK = {
-    "String": "VARCHAR", "Float64": "DOUBLE", "Float32": "FLOAT", "Int64": "BIGINT",
-    "Int32": "INTEGER", "Int16": "SMALLINT", "Int8": "TINYINT", "UInt32": "UINTEGER",
-    "UInt64": "UBIGINT", "UInt16": "USMALLINT", "UInt8": "UTINYINT", "Boolean": "BOOLEAN",
-    "Datetime": "TIMESTAMP", "Date": "DATE",
+    "vehicle_type": pl.String,
+    "site": pl.String,
+    "start_utc": pl.Datetime("us"),
+    "end_utc": pl.Datetime("us"),
+    "status": pl.String,
 }
 
 
-def _duck_type(dtype) -> str:
-    return _PL_TO_DUCK.get(type(dtype).__name__ if not isinstance(dtype, type) else dtype.__name__,
-                           "VARCHAR")
+def _qi(name: str) -> str:
+    """A quoted SQL identifier."""
+    return '"' + name.replace('"', '""') + '"'
 
 
 def _q(s: str) -> str:
     return "'" + s.replace("'", "''") + "'"
 
 
-def _empty_schema(table: str) -> dict[str, str] | None:
-    if table in TABLES:
-        return {c: _duck_type(t) for c, t in TABLES[table].items()}
-    if table == "missions":
-        return dict(MISSIONS_MIN)
-    return None
+def _duck_types(con: duckdb.DuckDBPyConnection, schema: dict[str, pl.DataType]) -> dict[str, str]:
+    if not schema:
+        return {}
+    empty = pl.DataFrame(schema=schema)  # noqa: F841 - read by DuckDB's replacement scan
+    return {r[0]: r[1] for r in con.execute("DESCRIBE SELECT * FROM empty").fetchall()}
 
 
-def _empty_view_sql(table: str, cols: dict[str, str]) -> str:
-    sel = ", ".join(
-        [f"CAST(NULL AS VARCHAR) AS {c}" for c in ("vehicle_id", "mission_id")]
-        + [f'CAST(NULL AS {t}) AS "{c}"' for c, t in cols.items()]
-    )
-    return f"CREATE VIEW {table} AS SELECT {sel} WHERE false"
+def _empty_view_sql(con, table: str, schema: dict[str, pl.DataType]) -> str:
+    full = {"vehicle_id": pl.String, "mission_id": pl.String,
+            **{c: t for c, t in schema.items() if c not in ("vehicle_id", "mission_id", VERSION_COL)}}
+    types = _duck_types(con, full)
+    sel = ", ".join(f"CAST(NULL AS {types[c]}) AS {_qi(c)}" for c in full)
+    return f"CREATE VIEW {_qi(table)} AS SELECT {sel} WHERE false"
+
+
+def _file_list(lake: Lake, table: str, files) -> str:
+    if lake.remote:
+        paths = [f"{lake.root}/{table}/{f}" for f in files]
+    else:
+        paths = [f"{table}/{f}" for f in files]
+    return "[" + ", ".join(_q(p) for p in paths) + "]"
 
 
 def _col_or_unknown(cols: set[str], name: str) -> str:
-    return f"coalesce(m.{name}, 'unknown')" if name in cols else "'unknown'"
+    return f"coalesce(m.{_qi(name)}, 'unknown')" if name in cols else "'unknown'"
 
 
 def _fleet_views(con: duckdb.DuckDBPyConnection) -> list[str]:
@@ -105,9 +104,9 @@ def _fleet_views(con: duckdb.DuckDBPyConnection) -> list[str]:
     site = _col_or_unknown(mcols, "site")
     pick = ", ".join(
         ["vehicle_id", "mission_id"]
-        + [f"any_value({c}) AS {c}" for c in ("vehicle_type", "site") if c in mcols]
+        + [f"any_value({_qi(c)}) AS {_qi(c)}" for c in ("vehicle_type", "site") if c in mcols]
     )
-    # one row per mission even if a missions file were to hold several
+    # one row per mission even if a missions table were to hold several
     con.execute(f"CREATE VIEW _missions_one AS SELECT {pick} FROM missions GROUP BY vehicle_id, mission_id")
     base = (
         f"SELECT d.vehicle_id, d.mission_id, {vtype} AS vehicle_type, {site} AS site, "
@@ -139,50 +138,103 @@ def _fleet_views(con: duckdb.DuckDBPyConnection) -> list[str]:
     return views
 
 
-def rebuild_catalog(lake_root: str, tables: list[str] | None = None) -> dict:
-    """(Re)build ``<lake>/fleet.duckdb`` atomically; returns ``{"path", "views", "empty_views",
-    "fleet_views", "seconds"}``.
+def _versions(lake: Lake) -> dict[str, int]:
+    """Delta version of every table of the lake and of the publish log (cheap: no file lists)."""
+    from deltalake import DeltaTable
 
-    ``tables``: the tables to give views (default: every table folder in the lake plus every table
-    of CONTRACT §4, so the fleet views always exist).
+    out = {}
+    for t in [PUBLISHED, *lake.tables()]:
+        uri = lake.uri(t)
+        try:
+            out[t] = DeltaTable(uri, storage_options=lake.storage_options or None).version()
+        except Exception:  # noqa: BLE001 - a table that is not there (yet)
+            continue
+    return out
+
+
+def rebuild_catalog(lake_root: str, tables: list[str] | None = None, *,
+                    storage_options: dict | None = None) -> dict:
+    """(Re)build ``<lake>/fleet.duckdb`` atomically; returns ``{"path", "views", "empty_views",
+    "fleet_views", "versions", "files", "seconds"}``.
+
+    ``tables``: the tables to give views (default: every table of the lake plus every table of
+    the contract, so the fleet views always exist).
     """
     t0 = time.perf_counter()
-    lake = Lake(lake_root)
+    lake = Lake(lake_root, storage_options)
+    pub = lake.snapshot(PUBLISHED)  # first: every version it calls current has all its rows below
+    present = lake.tables()
     if tables is None:
-        names = sorted(set(lake.tables()) | set(TABLES) | {"missions"})
+        names = sorted(set(present) | set(TABLES) | {"missions"})
     else:
         names = sorted({check_table(t) for t in tables} | {"duty_cycle", "missions", "mission_summary"})
+    snaps = {t: lake.snapshot(t) for t in names if t in present}
     if lake.remote:
         workdir = tempfile.mkdtemp(prefix="fleet-catalog-")
         tmp = os.path.join(workdir, CATALOG_FILE)
     else:
         os.makedirs(lake.root, exist_ok=True)
         workdir = None
-        tmp = str(temp_path(os.path.join(lake.root, CATALOG_FILE)))
-    views, empty = [], []
+        tmp = os.path.join(lake.root, f".{CATALOG_FILE}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
+    views, empty, nfiles = [], [], {}
     try:
         con = duckdb.connect(tmp)
         try:
             if lake.remote:
                 con.register_filesystem(lake.fs)
+            else:
+                con.execute(f"SET file_search_path = {_q(lake.root)}")
+            if pub is not None and pub.files:
+                con.execute(
+                    f"CREATE VIEW {CURRENT_VIEW} AS SELECT table_name, vehicle_id, mission_id, version FROM ("
+                    "SELECT table_name, vehicle_id, mission_id, "
+                    "arg_max(version, (published_at, publish_id)) AS version, "
+                    "arg_max(state, (published_at, publish_id)) AS state "
+                    f"FROM read_parquet({_file_list(lake, PUBLISHED, pub.files)}) WHERE state <> 'abandoned' "
+                    "GROUP BY ALL) WHERE state = 'published'")
+            else:
+                con.execute(f"CREATE VIEW {CURRENT_VIEW} AS SELECT CAST(NULL AS VARCHAR) AS table_name, "
+                            "CAST(NULL AS VARCHAR) AS vehicle_id, CAST(NULL AS VARCHAR) AS mission_id, "
+                            "CAST(NULL AS VARCHAR) AS version WHERE false")
             for t in names:
-                has_files = lake.has_files(t)
-                if has_files:
+                snap = snaps.get(t)
+                if snap is not None and snap.files:
+                    want = contract_dtypes(t)
+                    casts = []
+                    stored = dict(snap.columns)
+                    if any(c in stored and stored[c] != d for c, d in want.items()):
+                        types = _duck_types(con, {c: d for c, d in want.items() if c in stored})
+                        casts = [f"CAST({_qi(c)} AS {types[c]}) AS {_qi(c)}" for c, d in want.items()
+                                 if c in stored and stored[c] != d]
+                    replace = f" REPLACE ({', '.join(casts)})" if casts else ""
+                    union = ", union_by_name = true" if snap.union_by_name else ""
                     con.execute(
-                        f"CREATE VIEW {t} AS SELECT * FROM read_parquet({_q(lake.glob(t))}, "
-                        "union_by_name=true, hive_partitioning=false)"
-                    )
+                        f"CREATE VIEW {_qi(t)} AS SELECT t.* EXCLUDE ({VERSION_COL}){replace} "
+                        f"FROM read_parquet({_file_list(lake, t, snap.files)}{union}) t "
+                        f"SEMI JOIN {CURRENT_VIEW} c ON c.table_name = {_q(t)} AND t.vehicle_id = c.vehicle_id "
+                        f"AND t.mission_id = c.mission_id AND t.{VERSION_COL} = c.version")
                     views.append(t)
+                    nfiles[t] = len(snap.files)
                 else:
-                    cols = _empty_schema(t)
-                    if cols is None:
+                    if snap is not None:
+                        schema = dict(snap.columns)
+                    elif t in TABLES:
+                        schema = TABLES[t]
+                    elif t == "missions":
+                        schema = MISSIONS_MIN
+                    else:
                         continue
-                    con.execute(_empty_view_sql(t, cols))
+                    want = contract_dtypes(t)
+                    schema = {c: want.get(c, d) for c, d in schema.items()}
+                    con.execute(_empty_view_sql(con, t, schema))
                     empty.append(t)
             fleet = _fleet_views(con)
-            con.execute("CREATE TABLE _catalog (view VARCHAR, has_files BOOLEAN)")
-            con.executemany("INSERT INTO _catalog VALUES (?, ?)",
-                            [(t, True) for t in views] + [(t, False) for t in empty])
+            versions = {PUBLISHED: pub.version if pub else -1, **{t: s.version for t, s in snaps.items()}}
+            con.execute("CREATE TABLE _catalog (view VARCHAR, has_files BOOLEAN, delta_version BIGINT)")
+            con.executemany("INSERT INTO _catalog VALUES (?, ?, ?)",
+                            [(t, True, versions.get(t, -1)) for t in views]
+                            + [(t, False, versions.get(t, -1)) for t in empty]
+                            + [(PUBLISHED, bool(pub and pub.files), versions[PUBLISHED])])
             con.execute("CHECKPOINT")
         finally:
             con.close()
@@ -196,53 +248,67 @@ def rebuild_catalog(lake_root: str, tables: list[str] | None = None) -> dict:
             shutil.rmtree(workdir, ignore_errors=True)
         elif os.path.exists(tmp):
             os.remove(tmp)
-        for suffix in (".wal",):
-            if os.path.exists(tmp + suffix):
-                os.remove(tmp + suffix)
+        if os.path.exists(tmp + ".wal"):
+            os.remove(tmp + ".wal")
     return {
         "path": final,
         "views": views + empty,
         "empty_views": empty,
         "fleet_views": fleet,
+        "versions": versions,
+        "files": nfiles,
         "seconds": time.perf_counter() - t0,
     }
 
 
-def ensure_catalog(lake_root: str) -> dict | None:
-    """Rebuild the catalog only if it is missing or a table got its first file (or lost its last
-    one) since it was built: O(number of tables), independent of the fleet size. Returns the
-    rebuild's stats, or None when the catalog was current. This is what a pipeline calls after each
-    mission (a full :func:`rebuild_catalog` reads every file's footer, O(fleet))."""
-    lake = Lake(lake_root)
-    path = f"{lake.root}/{CATALOG_FILE}"
-    if lake.remote or not os.path.isfile(path):
-        return rebuild_catalog(lake_root)
+def catalog_versions(lake_root: str, storage_options: dict | None = None) -> dict[str, int] | None:
+    """The Delta version of each table the current catalog lists (None if there is no catalog)."""
+    lake = Lake(lake_root, storage_options)
     try:
-        con = duckdb.connect()
-        con.execute(f"ATTACH {_q(path)} AS fleet (READ_ONLY)")
-        built = dict(con.execute("SELECT view, has_files FROM fleet._catalog").fetchall())
-        con.close()
+        con = connect(lake_root, storage_options=storage_options)
+    except FileNotFoundError:
+        return None
+    try:
+        return {r[0]: r[1] for r in con.execute(
+            "SELECT view, delta_version FROM _catalog WHERE delta_version >= 0").fetchall()}
     except duckdb.Error:
-        return rebuild_catalog(lake_root)
-    now = {t: lake.has_files(t) for t in set(lake.tables()) | set(built)}
-    if any(now.get(t, False) != built.get(t, False) for t in now):
-        return rebuild_catalog(lake_root)
+        return None
+    finally:
+        con.close()
+        del lake
+
+
+def ensure_catalog(lake_root: str, storage_options: dict | None = None) -> dict | None:
+    """Rebuild the catalog only if it is missing or some table (or the publish log) has a new
+    Delta version since it was built. Returns the rebuild's stats, or None when it was current.
+    This is what a pipeline calls after each publish."""
+    lake = Lake(lake_root, storage_options)
+    built = catalog_versions(lake_root, storage_options)
+    if built is None:
+        return rebuild_catalog(lake_root, storage_options=storage_options)
+    now = _versions(lake)
+    if any(now.get(t) != built.get(t) for t in set(now) | set(built)):
+        return rebuild_catalog(lake_root, storage_options=storage_options)
     return None
 
 
-def connect(lake_root: str) -> duckdb.DuckDBPyConnection:
+def connect(lake_root: str, storage_options: dict | None = None) -> duckdb.DuckDBPyConnection:
     """A read-only SQL session on the lake's catalog (``USE fleet``: the views are unqualified)."""
-    lake = Lake(lake_root)
+    lake = Lake(lake_root, storage_options)
     con = duckdb.connect()
     if lake.remote:
         local = os.path.join(tempfile.mkdtemp(prefix="fleet-catalog-"), CATALOG_FILE)
-        lake.fs.get(f"{lake.root}/{CATALOG_FILE}", local)
+        try:
+            lake.fs.get(f"{lake.root}/{CATALOG_FILE}", local)
+        except FileNotFoundError as e:
+            raise FileNotFoundError(f"{lake.root}/{CATALOG_FILE}: no catalog yet (run rebuild_catalog)") from e
         con.register_filesystem(lake.fs)
         path = local
     else:
         path = os.path.join(lake.root, CATALOG_FILE)
         if not os.path.isfile(path):
             raise FileNotFoundError(f"{path}: no catalog yet (run rebuild_catalog)")
+        con.execute(f"SET file_search_path = {_q(lake.root)}")
     con.execute(f"ATTACH {_q(path)} AS fleet (READ_ONLY)")
     con.execute("USE fleet")
     return con

@@ -1,31 +1,84 @@
-"""The Parquet lake (CONTRACT.md §4): ``<root>/<table>/vehicle_id=<v>/mission_id=<m>/data.parquet``.
+"""The lake: one Delta Lake table per table name, and a publish log that makes missions visible whole.
 
-One file per (table, mission). Writing a mission again *replaces* its file, so re-materialising a
-mission never duplicates rows; an empty frame is written too (with its schema), so a re-run that
-yields no rows clears the old ones. Writes are atomic: the frame goes to a temporary file in the
-same folder (a name the catalog's ``*/*/data.parquet`` glob does not match), which is then renamed
-onto ``data.parquet`` (``os.replace``; readers see the old file or the new one, never half a file).
-Adding a mission touches only that mission's folders: the cost does not depend on the fleet size.
+Layout (``root`` is a local folder or an object-store URL such as ``s3://bucket/lake``)::
 
-``root`` is a local folder or an fsspec URL (``s3://bucket/lake``, ``memory://lake``...). For a
-remote root the temporary object is written, then moved onto ``data.parquet`` (object stores have
-no atomic rename; the move is a copy + delete, so a reader may briefly see the old object).
+    <root>/<table>/_delta_log/...     a Delta table (delta-rs), unpartitioned; columns vehicle_id,
+                                      mission_id, the table's own columns, and _version
+    <root>/_published/                a Delta table, the publish log (append-only, see below)
+    <root>/_staging/<version>/        one small marker per staged (table, mission) of a version
+    <root>/_artifacts/<v>/<m>/        files beside the tables (plots), referenced from metadata
+    <root>/fleet.duckdb               the DuckDB catalog (mobility.catalog)
+
+**Visibility.** Every row carries the ``_version`` (an ingest id: a run id, or one made by
+:func:`new_version`) of the write that made it; rows are only ever *appended*, so a writer never
+rewrites or removes a file another reader may have open, and concurrent writers never conflict
+(Delta blind appends commute; delta-rs retries the commit). A (table, mission) shows the rows of
+its *current* version: the last row for (table_name, vehicle_id, mission_id) in ``_published``
+(ordered by ``published_at``, then ``publish_id``); a version with ``state = 'deleted'`` hides the
+mission. :meth:`Lake.publish` makes one version current for every table of a mission in **one**
+Delta commit, so readers (this class, and the catalog's views, which filter on the same log) see a
+mission either wholly before or wholly after. Until then a staged version is invisible; a run that
+fails before publishing leaves the previous good state current, whole.
+
+**API** (ids are validated; table names match ``[a-z][a-z0-9_]{0,63}``)::
+
+    lake.write(table, v, m, df)                  replace the mission's rows of one table, visible at once
+    lake.write(table, v, m, df, version=run_id)  stage (invisible) rows of that version
+    lake.read(table, v, m)                       the current rows (FileNotFoundError if none)
+    lake.read(table, v, m, version=run_id)       that version's staged rows, else the current ones
+    lake.publish(v, m, run_id)                   make the staged tables of run_id current at once
+                                                 (and clear, for this mission, tables it did not
+                                                 write; clear_others=False keeps them)
+    lake.discard(v, m, run_id)                   forget a staged version (its rows are removed later)
+    lake.delete_mission(v, m)                    hide the mission in every table (one commit)
+    lake.current(), lake.missions(table), lake.tables(), lake.read_table(table)
+    lake.snapshot(table)                         (delta version, data files) of the table
+    lake.maintain()                              compaction, removal of superseded rows, vacuum
+    lake.write_artifact(v, m, name, data)        a file beside the tables (plots); returns its URL
+
+Re-publishing a mission replaces it, never duplicates. Rows of superseded or abandoned versions stay
+invisible until :meth:`Lake.maintain` deletes them (after ``grace_hours``, so a catalog built just
+before a publish still finds the rows it lists); compaction (``optimize.compact``) merges the small
+per-mission files; ``vacuum`` removes unreferenced files only after ``retention_hours`` and never
+those of the snapshot the current catalog lists.
+
+Column types: Delta has no unsigned integers, so UInt8/16/32 are stored as the next wider signed
+type (lossless) and cast back to the contract's dtype (``mobility.schemas.TABLES``) on read and in
+the catalog's views. A write is conformed to the table's schema (missing columns NULL, types cast);
+new columns evolve the schema (``schema_mode="merge"``).
+
+Object stores: credentials and endpoint from the usual ``AWS_*`` variables or ``storage_options``;
+delta-rs commits with S3 conditional writes (no lock table). ``memory://`` is accepted for tests.
 """
 from __future__ import annotations
 
+import json
 import os
 import re
+import threading
+import time
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 import polars as pl
 
 from mobility.config import check_id
-from mobility.io import atomic_write_parquet
 
-DATA_FILE = "data.parquet"
 TABLE_RE = re.compile(r"^[a-z][a-z0-9_]{0,63}$")
+VERSION_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,79}$")
 ID_COLUMNS = ("vehicle_id", "mission_id")
+VERSION_COL = "_version"
+PUBLISHED = "_published"
+STAGING = "_staging"
+ARTIFACTS = "_artifacts"
+PUBLISHED_SCHEMA = {
+    "table_name": pl.String, "vehicle_id": pl.String, "mission_id": pl.String,
+    "version": pl.String, "state": pl.String, "published_at": pl.Datetime("us"),
+    "publish_id": pl.String,
+}
+_UNSIGNED = {pl.UInt8: pl.Int16, pl.UInt16: pl.Int32, pl.UInt32: pl.Int64, pl.UInt64: pl.Int64}
+COMMIT_RETRIES = 20
 
 
 def _is_remote(root: str) -> bool:
@@ -41,191 +94,606 @@ def check_table(table: str) -> str:
     return table
 
 
-class Lake:
-    """A hive-layout Parquet lake rooted at a local folder or an fsspec URL."""
+def check_version(version: str) -> str:
+    if not isinstance(version, str) or not VERSION_RE.match(version):
+        from mobility.errors import InputError
 
-    def __init__(self, root: str | os.PathLike):
+        raise InputError(None, f"invalid version {version!r}: must match [A-Za-z0-9][A-Za-z0-9_-]{{0,79}}")
+    return version
+
+
+def new_version() -> str:
+    """A fresh ingest id, ordered by time: ``<UTC µs since epoch, 16 digits>-<12 hex>``."""
+    return f"{time.time_ns() // 1000:016d}-{uuid.uuid4().hex[:12]}"
+
+
+def _now_us() -> int:
+    return time.time_ns() // 1000
+
+
+def contract_dtypes(table: str) -> dict[str, pl.DataType]:
+    from mobility import schemas
+
+    spec = getattr(schemas, "SPECS", {}).get(table)
+    if spec is not None and hasattr(spec, "all_dtypes"):
+        return dict(spec.all_dtypes)
+    return schemas.TABLES.get(table, {})
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A table's state at one Delta version: its data files relative to the table folder."""
+
+    table: str
+    version: int
+    files: tuple[str, ...]
+    columns: tuple[tuple[str, pl.DataType], ...]  # (name, polars dtype) in table order
+    union_by_name: bool  # some files lack columns added later (schema evolution)
+
+
+class Lake:
+    """Delta tables with whole-mission publishing (see the module docstring)."""
+
+    def __init__(self, root: str | os.PathLike, storage_options: dict[str, str] | None = None):
         root = str(root)
         self.remote = _is_remote(root)
         if self.remote:
-            import fsspec
-
-            self.fs, _ = fsspec.core.url_to_fs(root)
             self.root = root.rstrip("/")
         else:
             if root.startswith("file://"):
                 root = root[len("file://"):]
-            self.fs = None
             self.root = str(Path(root).expanduser().resolve())
+        self.storage_options = dict(storage_options or {}) or _env_storage_options(self.root)
+        self._fs = None
+        self._lock = threading.Lock()
 
     def __repr__(self) -> str:
         return f"Lake({self.root!r})"
 
-    # -- paths -------------------------------------------------------------------------------
-    def mission_dir(self, table: str, vehicle_id: str, mission_id: str) -> str:
+    # -- locations ------------------------------------------------------------------------------
+    @property
+    def fs(self):
+        """An fsspec filesystem for the lake (local, s3 through s3fs, memory...)."""
+        if self._fs is None:
+            import fsspec
+
+            if self.remote:
+                proto = self.root.split("://", 1)[0]
+                kw = _fsspec_options(proto, self.storage_options)
+                self._fs = fsspec.filesystem(proto, **kw)
+            else:
+                self._fs = fsspec.filesystem("file")
+        return self._fs
+
+    def uri(self, table: str) -> str:
+        """The Delta table's location, ``<root>/<table>``."""
+        return f"{self.root}/{table if table == PUBLISHED else check_table(table)}"
+
+    def path(self, table: str, vehicle_id: str, mission_id: str) -> str:
+        """Where one mission's rows of ``table`` live: the table's URI (ids validated)."""
+        check_id(vehicle_id, "vehicle_id")
+        check_id(mission_id, "mission_id")
+        return self.uri(table)
+
+    def _delta(self, table: str):
+        from deltalake import DeltaTable
+
+        uri = self.uri(table)
+        if not DeltaTable.is_deltatable(uri, storage_options=self.storage_options or None):
+            return None
+        return DeltaTable(uri, storage_options=self.storage_options or None)
+
+    # -- writing ----------------------------------------------------------------------------------
+    def write(self, table: str, vehicle_id: str, mission_id: str, df: pl.DataFrame, *,
+              version: str | None = None) -> str:
+        """Write one mission's rows of ``table``; returns the table's URI.
+
+        Without ``version`` the rows replace the mission's rows of this table at once (a version of
+        its own, published in the same call). With ``version`` they are staged: invisible until
+        :meth:`publish` of that version. ``vehicle_id`` and ``mission_id`` (String) are put first;
+        columns of those names already in ``df`` are replaced. Empty frames are written with their
+        schema, so a re-run that yields no rows clears the old ones.
+        """
         check_table(table)
         check_id(vehicle_id, "vehicle_id")
         check_id(mission_id, "mission_id")
-        return f"{self.root}/{table}/vehicle_id={vehicle_id}/mission_id={mission_id}"
+        publish_now = version is None
+        version = new_version() if publish_now else check_version(version)
+        out = _with_ids(df, vehicle_id, mission_id).with_columns(
+            pl.lit(version, dtype=pl.String).alias(VERSION_COL))
+        if not publish_now:  # the marker first: rows of a version without marker or publish are orphans
+            self._write_marker(version, table, vehicle_id, mission_id, out.height)
+        self._append(table, out)
+        if publish_now:
+            self._publish_rows([(table, vehicle_id, mission_id, version, "published")])
+        return self.uri(table)
 
-    def path(self, table: str, vehicle_id: str, mission_id: str) -> str:
-        """``<root>/<table>/vehicle_id=<v>/mission_id=<m>/data.parquet`` (ids validated)."""
-        return f"{self.mission_dir(table, vehicle_id, mission_id)}/{DATA_FILE}"
+    def write_chunks(self, table: str, vehicle_id: str, mission_id: str, chunks, schema: dict, *,
+                     version: str | None = None) -> str:
+        """Like :meth:`write`, for a table too long to hold: ``chunks`` is an iterable of frames with
+        the columns ``schema``, consumed once and streamed into one Delta commit (at most a chunk in
+        memory)."""
+        import pyarrow as pa
+        from deltalake import write_deltalake
 
-    def glob(self, table: str) -> str:
-        """The glob over every mission file of ``table`` (what the catalog's views read)."""
-        return f"{self.root}/{check_table(table)}/*/*/{DATA_FILE}"
+        check_table(table)
+        check_id(vehicle_id, "vehicle_id")
+        check_id(mission_id, "mission_id")
+        publish_now = version is None
+        version = new_version() if publish_now else check_version(version)
+        dt = self._delta(table)
+        tagged = _with_ids(pl.DataFrame(schema=schema), vehicle_id, mission_id).with_columns(
+            pl.lit(version, dtype=pl.String).alias(VERSION_COL))
+        target, evolve = _conform_to_table(tagged, dt, table)
+        target_schema = target.schema
+        counter = {"rows": 0}
 
-    # -- write / read ------------------------------------------------------------------------
-    def write(self, table: str, vehicle_id: str, mission_id: str, df: pl.DataFrame) -> str:
-        """Write one mission's rows of ``table``, replacing any earlier file; returns the path.
+        def batches():
+            for c in chunks:
+                out = _with_ids(c, vehicle_id, mission_id).with_columns(
+                    pl.lit(version, dtype=pl.String).alias(VERSION_COL))
+                out = out.select([pl.col(k).cast(t) if k in out.columns else pl.lit(None, dtype=t).alias(k)
+                                  for k, t in target_schema.items()])
+                counter["rows"] += out.height
+                yield from out.to_arrow().to_batches()
 
-        ``vehicle_id`` and ``mission_id`` (String) are put first; columns of those names already in
-        ``df`` are replaced. Empty frames are written with their schema.
-        """
-        final = self.path(table, vehicle_id, mission_id)
-        out = df.drop([c for c in ID_COLUMNS if c in df.columns]).select(
-            pl.lit(vehicle_id, dtype=pl.String).alias("vehicle_id"),
-            pl.lit(mission_id, dtype=pl.String).alias("mission_id"),
-            pl.all(),
-        ) if df.width else pl.DataFrame(
-            {"vehicle_id": [vehicle_id] * df.height, "mission_id": [mission_id] * df.height},
-            schema={"vehicle_id": pl.String, "mission_id": pl.String},
-        )
-        folder = final.rsplit("/", 1)[0]
-        tmp = f"{folder}/.{DATA_FILE}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
-        if self.remote:
-            self.fs.makedirs(folder, exist_ok=True)
-            with self.fs.open(tmp, "wb") as f:
-                out.write_parquet(f, statistics=True)
-            self.fs.mv(tmp, final)
-            return final
-        os.makedirs(folder, exist_ok=True)
-        atomic_write_parquet(out, final, statistics=True)
-        return final
+        arrow_schema = target.to_arrow().schema
+        if not publish_now:
+            self._write_marker(version, table, vehicle_id, mission_id, -1)
+        reader = pa.RecordBatchReader.from_batches(arrow_schema, batches())
+        write_deltalake(dt if dt is not None else self.uri(table), reader, mode="append",
+                        schema_mode="merge" if evolve else None,
+                        storage_options=None if dt is not None else (self.storage_options or None))
+        if publish_now:
+            self._publish_rows([(table, vehicle_id, mission_id, version, "published")])
+        return self.uri(table)
 
-    def write_chunks(self, table: str, vehicle_id: str, mission_id: str, chunks, schema: dict) -> str:
-        """Like `write`, for a table too long to hold: ``chunks`` is an iterable of frames with the
-        columns ``schema``, consumed once and written as they come (one file, atomically, at most a
-        chunk in memory; a local lake only - a remote one collects the chunks and writes them)."""
-        final = self.path(table, vehicle_id, mission_id)
-        ids = [pl.lit(vehicle_id, dtype=pl.String).alias("vehicle_id"),
-               pl.lit(mission_id, dtype=pl.String).alias("mission_id")]
-        tagged = (c.drop([k for k in ID_COLUMNS if k in c.columns]).select(*ids, pl.all()) for c in chunks)
-        if self.remote:
-            parts = list(tagged)
-            return self.write(table, vehicle_id, mission_id, pl.concat(parts) if parts else pl.DataFrame(schema=schema))
-        from mobility.io import write_parquet_chunks
+    def _append(self, table: str, out: pl.DataFrame) -> None:
+        from deltalake import write_deltalake
+        from deltalake.exceptions import CommitFailedError, DeltaError
 
-        os.makedirs(final.rsplit("/", 1)[0], exist_ok=True)
-        write_parquet_chunks(tagged, final, {"vehicle_id": pl.String, "mission_id": pl.String, **schema})
-        return final
+        last = None
+        for attempt in range(COMMIT_RETRIES):
+            dt = self._delta(table)
+            data, evolve = _conform_to_table(out, dt, table)
+            try:
+                write_deltalake(dt if dt is not None else self.uri(table), data.to_arrow(), mode="append",
+                                schema_mode="merge" if evolve else None,
+                                storage_options=None if dt is not None else (self.storage_options or None))
+                return
+            except (CommitFailedError, DeltaError) as e:  # e.g. two writers creating the table at once
+                last = e
+                time.sleep(0.01 * (attempt + 1))
+        raise last  # type: ignore[misc]
 
-    def exists(self, table: str, vehicle_id: str, mission_id: str) -> bool:
-        p = self.path(table, vehicle_id, mission_id)
-        return self.fs.exists(p) if self.remote else os.path.isfile(p)
+    def _write_marker(self, version: str, table: str, v: str, m: str, rows: int) -> None:
+        d = f"{self.root}/{STAGING}/{version}"
+        self.fs.makedirs(d, exist_ok=True)
+        with self.fs.open(f"{d}/{table}.{v}.{m}.json", "w") as f:
+            f.write(json.dumps({"table": table, "vehicle_id": v, "mission_id": m, "rows": rows,
+                                "written_at_us": _now_us()}))
 
-    def read(self, table: str, vehicle_id: str, mission_id: str) -> pl.DataFrame:
-        """One mission's rows of ``table`` (raises FileNotFoundError if it was never written)."""
-        p = self.path(table, vehicle_id, mission_id)
-        if self.remote:
-            if not self.fs.exists(p):
-                raise FileNotFoundError(p)
-            with self.fs.open(p, "rb") as f:
-                return pl.read_parquet(f)
-        if not os.path.isfile(p):
-            raise FileNotFoundError(p)
-        return pl.read_parquet(p)
-
-    def read_table(self, table: str) -> pl.DataFrame:
-        """Every mission's rows of ``table`` (union by column name); empty frame if none."""
-        files = self.files(table)
-        if not files:
-            return pl.DataFrame()
-        if self.remote:
-            frames = []
-            for p in files:
-                with self.fs.open(p, "rb") as f:
-                    frames.append(pl.read_parquet(f))
-            return pl.concat(frames, how="diagonal_relaxed")
-        return pl.concat([pl.read_parquet(p) for p in files], how="diagonal_relaxed")
-
-    # -- listing / deleting --------------------------------------------------------------------
-    def _listdir(self, path: str) -> list[str]:
-        if self.remote:
-            if not self.fs.exists(path):
-                return []
-            return sorted(p.rstrip("/").rsplit("/", 1)[-1] for p in self.fs.ls(path, detail=False))
+    def _markers(self, version: str) -> list[dict]:
+        d = f"{self.root}/{STAGING}/{check_version(version)}"
         try:
-            return sorted(e.name for e in os.scandir(path) if e.is_dir())
+            names = self.fs.ls(d, detail=False)
         except FileNotFoundError:
             return []
-
-    def tables(self) -> list[str]:
-        """Tables with a folder in the lake (hidden entries and the catalog file excluded)."""
-        return [t for t in self._listdir(self.root) if TABLE_RE.match(t) and self._is_dir(f"{self.root}/{t}")]
-
-    def _is_dir(self, path: str) -> bool:
-        return self.fs.isdir(path) if self.remote else os.path.isdir(path)
-
-    def missions(self, table: str) -> list[tuple[str, str]]:
-        """(vehicle_id, mission_id) of every mission file of ``table``."""
         out = []
-        base = f"{self.root}/{check_table(table)}"
-        for vdir in self._listdir(base):
-            if not vdir.startswith("vehicle_id="):
-                continue
-            for mdir in self._listdir(f"{base}/{vdir}"):
-                if mdir.startswith("mission_id="):
-                    v, m = vdir.split("=", 1)[1], mdir.split("=", 1)[1]
-                    if self._exists(f"{base}/{vdir}/{mdir}/{DATA_FILE}"):
-                        out.append((v, m))
+        for p in names:
+            if p.endswith(".json"):
+                try:
+                    with self.fs.open(p, "r") as f:
+                        out.append(json.loads(f.read()))
+                except (FileNotFoundError, ValueError):
+                    continue
         return out
 
-    def _exists(self, p: str) -> bool:
-        return self.fs.exists(p) if self.remote else os.path.isfile(p)
+    def staged(self, vehicle_id: str, mission_id: str, version: str) -> list[str]:
+        """The tables staged for this mission under ``version`` (not yet published)."""
+        return sorted(mk["table"] for mk in self._markers(version)
+                      if mk["vehicle_id"] == vehicle_id and mk["mission_id"] == mission_id)
 
-    def has_files(self, table: str) -> bool:
-        """Whether ``table`` has at least one mission file (stops at the first one found)."""
-        base = f"{self.root}/{check_table(table)}"
-        if self.remote:
-            return bool(self.fs.glob(f"{base}/*/*/{DATA_FILE}"))
+    def publish(self, vehicle_id: str, mission_id: str, version: str, *, clear_others: bool = True,
+                tables: list[str] | None = None) -> dict:
+        """Make ``version`` current for every table of the mission in one atomic commit.
+
+        The tables published are those staged under ``version`` (or ``tables``); with
+        ``clear_others`` every other table of the lake that shows rows of this mission is cleared
+        for it too (the mission is replaced whole, not merged). Returns ``{"version", "tables",
+        "cleared"}``."""
+        check_id(vehicle_id, "vehicle_id")
+        check_id(mission_id, "mission_id")
+        check_version(version)
+        staged = tables if tables is not None else self.staged(vehicle_id, mission_id, version)
+        for t in staged:
+            check_table(t)
+        cleared = []
+        if clear_others:
+            cur = self.current(vehicle_id=vehicle_id, mission_id=mission_id)
+            cleared = sorted(set(cur["table_name"].to_list()) - set(staged))
+        rows = [(t, vehicle_id, mission_id, version, "published") for t in staged]
+        rows += [(t, vehicle_id, mission_id, "", "deleted") for t in cleared]
+        if rows:
+            self._publish_rows(rows)
+        self._drop_markers(version, vehicle_id, mission_id)
+        return {"version": version, "tables": sorted(staged), "cleared": cleared}
+
+    def discard(self, vehicle_id: str, mission_id: str, version: str) -> None:
+        """Forget a staged version of the mission (its invisible rows go at the next maintain)."""
+        for mk in self._markers(version):
+            if mk["vehicle_id"] == vehicle_id and mk["mission_id"] == mission_id:
+                self._abandon(version, mk)
+
+    def _abandon(self, version: str, mk: dict) -> None:
+        # an abandoned version is recorded as such so that maintenance can remove its rows
+        self._publish_rows([(mk["table"], mk["vehicle_id"], mk["mission_id"], version, "abandoned")])
+        self._drop_markers(version, mk["vehicle_id"], mk["mission_id"], tables=[mk["table"]])
+
+    def _drop_markers(self, version: str, v: str, m: str, tables: list[str] | None = None) -> None:
+        d = f"{self.root}/{STAGING}/{version}"
+        for mk in self._markers(version):
+            if mk["vehicle_id"] == v and mk["mission_id"] == m and (tables is None or mk["table"] in tables):
+                try:
+                    self.fs.rm(f"{d}/{mk['table']}.{v}.{m}.json")
+                except FileNotFoundError:
+                    pass
         try:
-            with os.scandir(base) as vdirs:
-                for v in vdirs:
-                    if not (v.is_dir() and v.name.startswith("vehicle_id=")):
-                        continue
-                    with os.scandir(v.path) as mdirs:
-                        for m in mdirs:
-                            if m.name.startswith("mission_id=") and os.path.isfile(f"{m.path}/{DATA_FILE}"):
-                                return True
-        except FileNotFoundError:
-            return False
-        return False
+            if not self.fs.ls(d, detail=False):
+                self.fs.rmdir(d)
+        except (FileNotFoundError, OSError):
+            pass
 
-    def files(self, table: str) -> list[str]:
-        return [self.path(table, v, m) for v, m in self.missions(table)]
+    def _publish_rows(self, rows: list[tuple[str, str, str, str, str]]) -> None:
+        now = _now_us()
+        df = pl.DataFrame(
+            {"table_name": [r[0] for r in rows], "vehicle_id": [r[1] for r in rows],
+             "mission_id": [r[2] for r in rows], "version": [r[3] for r in rows],
+             "state": [r[4] for r in rows],
+             "published_at": pl.Series([now] * len(rows), dtype=pl.Int64).cast(pl.Datetime("us")),
+             "publish_id": [uuid.uuid4().hex for _ in rows]},
+            schema=PUBLISHED_SCHEMA)
+        self._append(PUBLISHED, df)
 
     def delete_mission(self, vehicle_id: str, mission_id: str) -> list[str]:
-        """Remove the mission's file from every table; returns the paths removed."""
-        removed = []
-        for t in self.tables():
-            d = self.mission_dir(t, vehicle_id, mission_id)
-            p = f"{d}/{DATA_FILE}"
-            if self.remote:
-                if self.fs.exists(d):
-                    if self.fs.exists(p):
-                        removed.append(p)
-                    self.fs.rm(d, recursive=True)
+        """Hide the mission in every table (one commit); returns the URIs of the tables it left."""
+        check_id(vehicle_id, "vehicle_id")
+        check_id(mission_id, "mission_id")
+        cur = self.current(vehicle_id=vehicle_id, mission_id=mission_id)
+        tables = sorted(cur["table_name"].to_list())
+        if tables:
+            self._publish_rows([(t, vehicle_id, mission_id, "", "deleted") for t in tables])
+        return [self.uri(t) for t in tables]
+
+    # -- reading ----------------------------------------------------------------------------------
+    def published_log(self) -> pl.DataFrame:
+        """Every row of the publish log (empty frame with its schema if nothing was published)."""
+        dt = self._delta(PUBLISHED)
+        if dt is None:
+            return pl.DataFrame(schema=PUBLISHED_SCHEMA)
+        return pl.scan_delta(dt).collect()
+
+    def current(self, table: str | None = None, vehicle_id: str | None = None,
+                mission_id: str | None = None) -> pl.DataFrame:
+        """The current version of every (table_name, vehicle_id, mission_id) that shows rows:
+        columns table_name, vehicle_id, mission_id, version, published_at."""
+        dt = self._delta(PUBLISHED)
+        if dt is None:
+            return pl.DataFrame(schema={k: PUBLISHED_SCHEMA[k] for k in
+                                        ("table_name", "vehicle_id", "mission_id", "version", "published_at")})
+        lf = pl.scan_delta(dt)
+        if table is not None:
+            lf = lf.filter(pl.col("table_name") == table)
+        if vehicle_id is not None:
+            lf = lf.filter(pl.col("vehicle_id") == vehicle_id)
+        if mission_id is not None:
+            lf = lf.filter(pl.col("mission_id") == mission_id)
+        return _current_of(lf).collect()
+
+    def _current_version(self, table: str, v: str, m: str) -> str | None:
+        cur = self.current(table, v, m)
+        return cur["version"][0] if cur.height else None
+
+    def read(self, table: str, vehicle_id: str, mission_id: str, *, version: str | None = None) -> pl.DataFrame:
+        """One mission's rows of ``table``: the current ones, or with ``version`` the rows staged
+        under that version (falling back to the current rows if it staged nothing for this table).
+        Raises FileNotFoundError if the mission has no rows there."""
+        check_table(table)
+        check_id(vehicle_id, "vehicle_id")
+        check_id(mission_id, "mission_id")
+        ver = None
+        if version is not None and table in self.staged(vehicle_id, mission_id, check_version(version)):
+            ver = version
+        if ver is None:
+            ver = self._current_version(table, vehicle_id, mission_id)
+        dt = self._delta(table) if ver is not None else None
+        if dt is None:
+            raise FileNotFoundError(f"{self.uri(table)}: no rows of {vehicle_id}/{mission_id}")
+        df = (pl.scan_delta(dt).filter((pl.col("vehicle_id") == vehicle_id) & (pl.col("mission_id") == mission_id)
+                                       & (pl.col(VERSION_COL) == ver)).collect())
+        return _restore(df.drop(VERSION_COL), table)
+
+    def exists(self, table: str, vehicle_id: str, mission_id: str) -> bool:
+        return self._current_version(check_table(table), vehicle_id, mission_id) is not None
+
+    def read_table(self, table: str, columns: list[str] | None = None) -> pl.DataFrame:
+        """Every mission's current rows of ``table`` (only ``columns`` besides the ids, if given);
+        empty frame if none."""
+        dt = self._delta(check_table(table))
+        if dt is None:
+            return pl.DataFrame()
+        cur = self.current(table).select("vehicle_id", "mission_id", pl.col("version").alias(VERSION_COL))
+        lf = pl.scan_delta(dt)
+        if columns is not None:
+            lf = lf.select(*ID_COLUMNS, *[c for c in columns if c not in ID_COLUMNS], VERSION_COL)
+        df = lf.join(cur.lazy(), on=["vehicle_id", "mission_id", VERSION_COL], how="semi",
+                     maintain_order="left").collect()
+        return _restore(df.drop(VERSION_COL), table)
+
+    # -- listing ----------------------------------------------------------------------------------
+    def tables(self) -> list[str]:
+        """Tables of the lake (Delta tables whose name is a table name)."""
+        try:
+            entries = self.fs.ls(self.root, detail=False)
+        except FileNotFoundError:
+            return []
+        names = sorted(p.rstrip("/").rsplit("/", 1)[-1] for p in entries)
+        return [t for t in names if TABLE_RE.match(t) and self.fs.exists(f"{self.root}/{t}/_delta_log")]
+
+    def missions(self, table: str) -> list[tuple[str, str]]:
+        """(vehicle_id, mission_id) of every mission that shows rows in ``table`` (sorted)."""
+        cur = self.current(check_table(table)).sort("vehicle_id", "mission_id")
+        return list(zip(cur["vehicle_id"].to_list(), cur["mission_id"].to_list()))
+
+    def has_files(self, table: str) -> bool:
+        """Whether some mission shows rows in ``table``."""
+        return self.current(check_table(table)).height > 0
+
+    def snapshot(self, table: str) -> Snapshot | None:
+        """The table's current Delta version and data files (paths relative to the table)."""
+        dt = self._delta(table)
+        if dt is None:
+            return None
+        adds = pl.DataFrame(dt.get_add_actions(flatten=True))
+        cols = tuple(_table_schema(dt).items())
+        union = False
+        if adds.height:
+            # a file written before a column was added has no statistics for it
+            for name, _ in cols:
+                key = f"null_count.{name}"
+                if key in adds.columns and adds[key].null_count() and adds[key].null_count() < adds.height:
+                    union = True
+                    break
+        return Snapshot(table, dt.version(), tuple(sorted(adds["path"].to_list())) if adds.height else (),
+                        cols, union)
+
+    # -- artifacts ------------------------------------------------------------------------------
+    def write_artifact(self, vehicle_id: str, mission_id: str, name: str, data: bytes) -> str:
+        """Store a file (a plot) beside the tables, ``<root>/_artifacts/<v>/<m>/<name>``, under a
+        fresh name each time (a reader holding the old one keeps it); returns its path or URL."""
+        check_id(vehicle_id, "vehicle_id")
+        check_id(mission_id, "mission_id")
+        stem, dot, ext = name.rpartition(".")
+        if not stem or not re.match(r"^[A-Za-z0-9_-]{1,64}$", stem) or not re.match(r"^[a-z0-9]{1,8}$", ext):
+            from mobility.errors import InputError
+
+            raise InputError(None, f"invalid artifact name {name!r}")
+        d = f"{self.root}/{ARTIFACTS}/{vehicle_id}/{mission_id}"
+        self.fs.makedirs(d, exist_ok=True)
+        p = f"{d}/{stem}-{new_version()}{dot}{ext}"
+        with self.fs.open(p, "wb") as f:
+            f.write(data)
+        return p
+
+    # -- maintenance ------------------------------------------------------------------------------
+    def maintain(self, *, grace_hours: float = 1.0, retention_hours: float = 24.0,
+                 target_size: int = 128 * 1024 * 1024, keep_versions: dict[str, int] | None = None,
+                 vacuum: bool = True) -> dict:
+        """Compaction and clean-up; safe while writers append and readers query.
+
+        1. rows of versions superseded (or abandoned, or staged and never published) more than
+           ``grace_hours`` ago are deleted, and their publish-log rows too;
+        2. small files are merged (``optimize.compact``, ``target_size`` bytes);
+        3. ``vacuum`` removes files no longer in a table's snapshot once they have been out of it
+           for ``retention_hours``, except those of ``keep_versions`` (table -> Delta version: the
+           snapshot the current catalog lists).
+        Returns per-table statistics."""
+        cutoff = _now_us() - int(grace_hours * 3600e6)
+        stats: dict = {"tables": {}}
+        removable = self._removable_versions(cutoff)
+        for t in self.tables() + [PUBLISHED]:
+            dt = self._delta(t)
+            if dt is None:
                 continue
-            if os.path.isfile(p):
-                os.remove(p)
-                removed.append(p)
-            if os.path.isdir(d):
-                for leftover in os.listdir(d):  # stray temp files of an interrupted write
-                    os.remove(os.path.join(d, leftover))
-                os.rmdir(d)
-                vdir = os.path.dirname(d)
-                if not os.listdir(vdir):
-                    os.rmdir(vdir)
-        return removed
+            st = {"files_before": len(dt.file_uris())}
+            if t == PUBLISHED:
+                ids = removable.get(PUBLISHED, [])
+                if ids:
+                    st["log_rows_deleted"] = _delete_in(dt, "publish_id", ids)
+            else:
+                vers = removable.get(t, [])
+                if vers:
+                    st["rows_deleted"] = _delete_in(dt, VERSION_COL, vers)
+            dt = self._delta(t)
+            res = _retry(lambda dt=dt: dt.optimize.compact(target_size=target_size))
+            st["files_compacted"] = res.get("numFilesRemoved", 0) if res else 0
+            dt = self._delta(t)
+            dt.create_checkpoint()
+            if vacuum:
+                keep = [keep_versions[t]] if keep_versions and t in keep_versions else None
+                st["files_vacuumed"] = len(dt.vacuum(retention_hours=int(retention_hours) if retention_hours >= 1 else 0,
+                                                     dry_run=False, enforce_retention_duration=False,
+                                                     keep_versions=keep))
+            st["files_after"] = len(self._delta(t).file_uris())
+            stats["tables"][t] = st
+        self._sweep_markers(cutoff)
+        return stats
+
+    def _removable_versions(self, cutoff_us: int) -> dict[str, list[str]]:
+        """Versions whose rows no reader can reach any more, per table; and publish-log rows
+        (``_published`` -> publish_ids) that only point at such versions."""
+        log = self.published_log()
+        if not log.height:
+            return {}
+        log = log.with_columns(pl.col("published_at").cast(pl.Int64).alias("_at"))
+        ordered = log.sort("table_name", "vehicle_id", "mission_id", "_at", "publish_id")
+        key = ["table_name", "vehicle_id", "mission_id"]
+        ordered = ordered.with_columns(
+            pl.col("_at").shift(-1).over(key).alias("_next_at"),
+            pl.col("state").filter(pl.col("state") != "abandoned").last().over(key).alias("_last_state"),
+        )
+        is_cur = _current_of(log.lazy()).collect().select(*key, pl.col("version").alias("_cur"))
+        o = ordered.join(is_cur, on=key, how="left")
+        superseded = (pl.col("_next_at").is_not_null() & (pl.col("_next_at") < cutoff_us)
+                      & ((pl.col("_cur").is_null()) | (pl.col("version") != pl.col("_cur"))))
+        abandoned = (pl.col("state") == "abandoned") & (pl.col("_at") < cutoff_us)
+        gone = o.filter((superseded | abandoned) & (pl.col("version") != ""))
+        out: dict[str, list[str]] = {}
+        for t, g in gone.group_by("table_name"):
+            out[t[0]] = sorted(set(g["version"].to_list()))
+        # publish-log rows: superseded/abandoned ones, and whole histories of deleted missions
+        dead = o.filter(superseded | abandoned | ((pl.col("_last_state") == "deleted") & (pl.col("_at") < cutoff_us)
+                                                  & pl.col("_cur").is_null()))
+        if dead.height:
+            out[PUBLISHED] = dead["publish_id"].to_list()
+            # the rows of deleted missions' versions go too
+            for t, g in dead.filter(pl.col("version") != "").group_by("table_name"):
+                out.setdefault(t[0], [])
+                out[t[0]] = sorted(set(out[t[0]]) | set(g["version"].to_list()))
+        return out
+
+    def _sweep_markers(self, cutoff_us: int) -> None:
+        """Markers of staged versions never published nor discarded, older than the grace period:
+        the run died; its rows are abandoned."""
+        base = f"{self.root}/{STAGING}"
+        try:
+            versions = [p.rstrip("/").rsplit("/", 1)[-1] for p in self.fs.ls(base, detail=False)]
+        except FileNotFoundError:
+            return
+        for ver in versions:
+            if not VERSION_RE.match(ver):
+                continue
+            for mk in self._markers(ver):
+                if mk.get("written_at_us", 0) < cutoff_us:
+                    self._abandon(ver, mk)
+
+
+# -- helpers --------------------------------------------------------------------------------------
+def _current_of(lf: pl.LazyFrame) -> pl.LazyFrame:
+    """The last published or deleted row per (table_name, vehicle_id, mission_id); abandoned rows
+    never count; deleted keys are dropped."""
+    key = ["table_name", "vehicle_id", "mission_id"]
+    return (lf.filter(pl.col("state") != "abandoned")
+            .sort("published_at", "publish_id")
+            .group_by(key).agg(pl.col("version").last(), pl.col("state").last(), pl.col("published_at").last())
+            .filter(pl.col("state") == "published")
+            .select(*key, "version", "published_at"))
+
+
+def _with_ids(df: pl.DataFrame, v: str, m: str) -> pl.DataFrame:
+    body = df.drop([c for c in (*ID_COLUMNS, VERSION_COL) if c in df.columns])
+    ids = pl.DataFrame({"vehicle_id": [v] * df.height, "mission_id": [m] * df.height},
+                       schema={"vehicle_id": pl.String, "mission_id": pl.String})
+    return pl.concat([ids, body], how="horizontal") if body.width else ids
+
+
+def _storage_dtype(dt: pl.DataType) -> pl.DataType:
+    """The dtype a column is stored as in Delta (no unsigned, no categorical, no null type)."""
+    base = dt.base_type() if hasattr(dt, "base_type") else dt
+    if base in _UNSIGNED:
+        return _UNSIGNED[base]
+    if base in (pl.Categorical, pl.Enum, pl.Null):
+        return pl.String
+    return dt
+
+
+def _conform_to_table(df: pl.DataFrame, dt, table: str) -> tuple[pl.DataFrame, bool]:
+    """Cast ``df`` to the storage types; with an existing table, to its schema (columns it lacks
+    added as NULL, in the table's order, new columns after). Returns (frame, schema evolves)."""
+    df = df.with_columns([pl.col(c).cast(_storage_dtype(t)) for c, t in df.schema.items()
+                          if _storage_dtype(t) != t])
+    if dt is None:
+        return df, False
+    tschema = _table_schema(dt)
+    cols = []
+    for c, t in tschema.items():
+        if c in df.columns:
+            cols.append(pl.col(c).cast(t) if df.schema[c] != t else pl.col(c))
+        else:
+            cols.append(pl.lit(None, dtype=t).alias(c))
+    extra = [c for c in df.columns if c not in tschema]
+    return df.select(cols + extra), bool(extra)
+
+
+def _table_schema(dt) -> dict[str, pl.DataType]:
+    import pyarrow as pa
+
+    return dict(pl.from_arrow(pa.schema(dt.schema().to_arrow()).empty_table()).schema)
+
+
+def _restore(df: pl.DataFrame, table: str) -> pl.DataFrame:
+    """Cast columns back to the contract's dtypes where storage widened them (unsigned ints)."""
+    want = contract_dtypes(table)
+    fix = [pl.col(c).cast(t) for c, t in want.items() if c in df.columns and df.schema[c] != t]
+    return df.with_columns(fix) if fix else df
+
+
+def _q(s: str) -> str:
+    return "'" + s.replace("'", "''") + "'"
+
+
+def _delete_in(dt, column: str, values: list[str], batch: int = 500) -> int:
+    n = 0
+    for i in range(0, len(values), batch):
+        chunk = values[i:i + batch]
+        pred = f"{column} IN ({', '.join(_q(x) for x in chunk)})"
+        res = _retry(lambda pred=pred: dt.delete(pred))
+        n += int(res.get("num_deleted_rows", 0)) if res else 0
+    return n
+
+
+def _retry(fn, attempts: int = COMMIT_RETRIES):
+    from deltalake.exceptions import CommitFailedError
+
+    for i in range(attempts):
+        try:
+            return fn()
+        except CommitFailedError:
+            if i == attempts - 1:
+                raise
+            time.sleep(0.05 * (i + 1))
+    return None
+
+
+def _env_storage_options(root: str) -> dict[str, str]:
+    """Object-store options from the environment (``AWS_*``) for an ``s3://`` lake."""
+    if not root.startswith(("s3://", "s3a://")):
+        return {}
+    keys = ("AWS_ENDPOINT_URL", "AWS_ACCESS_KEY_ID", "AWS_SECRET_ACCESS_KEY", "AWS_SESSION_TOKEN",
+            "AWS_REGION", "AWS_DEFAULT_REGION", "AWS_ALLOW_HTTP", "AWS_S3_ALLOW_UNSAFE_RENAME",
+            "AWS_CONDITIONAL_PUT")
+    out = {k: os.environ[k] for k in keys if os.environ.get(k)}
+    if "AWS_REGION" not in out and "AWS_DEFAULT_REGION" in out:
+        out["AWS_REGION"] = out["AWS_DEFAULT_REGION"]
+    if out.get("AWS_ENDPOINT_URL", "").startswith("http://"):
+        out.setdefault("AWS_ALLOW_HTTP", "true")
+    return out
+
+
+def _fsspec_options(proto: str, so: dict[str, str]) -> dict:
+    if proto not in ("s3", "s3a"):
+        return {}
+    kw: dict = {}
+    if so.get("AWS_ACCESS_KEY_ID"):
+        kw["key"] = so["AWS_ACCESS_KEY_ID"]
+        kw["secret"] = so.get("AWS_SECRET_ACCESS_KEY")
+    if so.get("AWS_SESSION_TOKEN"):
+        kw["token"] = so["AWS_SESSION_TOKEN"]
+    ck = {}
+    if so.get("AWS_ENDPOINT_URL"):
+        ck["endpoint_url"] = so["AWS_ENDPOINT_URL"]
+    if so.get("AWS_REGION"):
+        ck["region_name"] = so["AWS_REGION"]
+    if ck:
+        kw["client_kwargs"] = ck
+    return kw

@@ -118,7 +118,7 @@ def cmd_demo(a) -> int:
     print(summary.table())
     print()
     print(f"landing folder : {landing}")
-    print(f"Parquet lake   : {lake}")
+    print(f"Delta lake     : {lake}")
     print(f"DuckDB catalog : {lake / 'fleet.duckdb'}   (mobility sql --lake {lake})")
     print(f"report         : {report}")
     print(f"done in {time.time() - t0:.1f} s")

@@ -14,7 +14,9 @@ from assets.fleet import fleet_catalog
 from assets.mission import MISSION_ASSETS
 from mobility.config import split_partition_key
 from mobility.landing import Mission, check_lake_outside_landing, scan_landing
+from mobility.state import HashIndex, RequestLog
 from pipelines.ingest import MISSION_TIMEOUT_S, error_message, record_failure
+from pipelines.maintenance import lake_maintenance, lake_maintenance_schedule
 from resources import LakeResource, LandingResource, build_resources
 
 MAX_RUNS_PER_TICK = int(os.environ.get("MOBILITY_MAX_RUNS_PER_TICK", "10"))
@@ -36,36 +38,43 @@ fleet_rollup_job = dg.define_asset_job(
     description="Rebuild the DuckDB catalog (views over the lake, fleet duty-cycle views).",
 )
 
-_hash_cache: dict = {}
-
-
 @dg.sensor(job=mission_job, minimum_interval_seconds=SENSOR_INTERVAL_S, default_status=dg.DefaultSensorStatus.RUNNING)
 def landing_sensor(context: dg.SensorEvaluationContext, landing: LandingResource, lake: LakeResource):
     """Scan the landing folder; add new missions as partitions; request a run for each new or
     changed mission (run key = partition key + fingerprint of the files' sizes and SHA-256), at most
     MOBILITY_MAX_RUNS_PER_TICK per tick so a large archive does not flood the instance. A lake
-    inside the landing (or the reverse) stops the sensor with one line."""
+    inside the landing (or the reverse) stops the sensor with one line.
+
+    Its state is outside the cursor, in the ingest state file (``mobility.state``): the files'
+    hashes by (path, size, mtime), so a tick hashes only new or changed files, also after a
+    restart, and the fingerprint requested per mission. The cursor is a short summary."""
     check_lake_outside_landing(landing.root, lake.root)
-    seen: dict[str, str] = json.loads(context.cursor) if context.cursor else {}
-    scan = scan_landing(landing.root, hash_cache=_hash_cache)
+    state = lake.state_dir()
+    with HashIndex(state) as index:
+        scan = scan_landing(landing.root, hash_cache=index)
+    log = RequestLog(state)
     for problem in scan.problems:
         context.log.warning(problem)
     existing = set(context.instance.get_dynamic_partitions(missions_partitions.name))
     new_keys = [m.key for m in scan.missions if m.key not in existing]
-    requests = []
-    for mission in scan.missions:
-        fp = mission.fingerprint
-        if seen.get(mission.key) == fp:
-            continue
-        if len(requests) >= MAX_RUNS_PER_TICK:
-            break
-        requests.append(dg.RunRequest(run_key=f"{mission.key}:{fp}", partition_key=mission.key,
-                                      tags={"mobility/fingerprint": fp}))
-        seen[mission.key] = fp
+    requests, requested = [], {}
+    try:
+        for mission in scan.missions:
+            fp = mission.fingerprint
+            if log.get(mission.key) == fp:
+                continue
+            if len(requests) >= MAX_RUNS_PER_TICK:
+                break
+            requests.append(dg.RunRequest(run_key=f"{mission.key}:{fp}", partition_key=mission.key,
+                                          tags={"mobility/fingerprint": fp}))
+            requested[mission.key] = fp
+        log.set_many(requested)
+    finally:
+        log.close()
     return dg.SensorResult(
         run_requests=requests,
         dynamic_partitions_requests=[missions_partitions.build_add_request(new_keys)] if new_keys else [],
-        cursor=json.dumps(seen, sort_keys=True),
+        cursor=json.dumps({"missions": len(scan.missions), "requested": len(requests)}),
     )
 
 
@@ -194,8 +203,8 @@ def make_definitions(landing: str | None = None, lake: str | None = None) -> dg.
         assets=[*MISSION_ASSETS, fleet_catalog],
         resources=build_resources(landing, lake),
         sensors=[landing_sensor, after_mission_runs],
-        schedules=[fleet_rollup_schedule],
-        jobs=[mission_job, fleet_rollup_job],
+        schedules=[fleet_rollup_schedule, lake_maintenance_schedule],
+        jobs=[mission_job, fleet_rollup_job, lake_maintenance],
     )
 
 

@@ -2,7 +2,12 @@
 
 Each new or changed mission (fingerprint of its files differs from the one in the lake's
 ``missions`` table) is added as a partition and materialised with every per-mission asset; the
-catalog is rebuilt once at the end. A mission that fails (bad input) gets a ``missions`` row with
+catalog is refreshed once at the end (incrementally: only if some table changed).
+
+The cost of an ingest does not grow with the fleet: files are hashed only when their (path, size,
+mtime) is not in the persistent index (``mobility.state.HashIndex``), the fingerprints of every
+ingested mission come from one read of the ``missions`` table, and the summary lists only the
+missions this ingest touched. A mission that fails (bad input) gets a ``missions`` row with
 ``status = "error"`` and the message, and the others go on. Uses the instance in ``$DAGSTER_HOME``
 when that is set (so the UI shows the runs), else a temporary one.
 """
@@ -22,12 +27,14 @@ import polars as pl
 from assets.common import missions_partitions
 from assets.fleet import fleet_catalog
 from assets.mission import MISSION_ASSETS
+from mobility.catalog import ensure_catalog
 from mobility.config import load_mission
 from mobility.errors import InputError
 from mobility.lake import Lake
 from mobility.landing import check_lake_outside_landing, scan_landing
 from mobility.markdown import markdown_table
 from mobility.pipeline import missions_row
+from mobility.state import HashIndex, default_state_dir
 from resources import build_resources
 
 
@@ -47,34 +54,40 @@ class IngestSummary:
         return not (self.failed or self.problems or self.catalog_error)
 
     def table(self) -> str:
+        """One line of counts, then a row per mission ingested by this run (not the whole fleet)."""
         lines = [f"ingested {len(self.done)} mission(s), unchanged {len(self.skipped)}, "
                  f"failed {len(self.failed)}, in {self.seconds:.1f} s -> {self.lake}"]
+        if not self.done:
+            lines.extend(f"FAILED {k}: {msg}" for k, msg in self.failed.items())
+            return "\n".join(lines)
         try:
             from mobility.catalog import connect
 
-            db = Path(self.lake) / "fleet.duckdb"
-            if db.exists():
-                con = connect(self.lake)
-                rows = con.execute("""
-                    select s.vehicle_id, s.mission_id, m.vehicle_type, coalesce(m.site, '') as site,
-                           round(s.maneuver_time_h, 2) as hours, round(s.distance_km, 1) as km,
-                           coalesce(printf('%.1f ± %.1f', s.avg_positive_power_kw, s.avg_positive_power_sigma_kw),
-                                    printf('%.1f', s.avg_positive_power_kw)) as avg_pos_kw,
-                           round(s.peak20_avg_positive_kw, 1) as peak20_kw,
-                           coalesce(printf('%.2f ± %.2f', s.positive_energy_kwh, s.positive_energy_sigma_kwh),
-                                    printf('%.2f', s.positive_energy_kwh)) as e_pos_kwh,
-                           coalesce(printf('%.2f ± %.2f', s.negative_energy_kwh, s.negative_energy_sigma_kwh),
-                                    printf('%.2f', s.negative_energy_kwh)) as e_neg_kwh,
-                           round(v.ape_avg_positive * 100, 1) as ape_pct
-                    from mission_summary s join missions m using (vehicle_id, mission_id)
-                    left join (select * from validation where segment = 'all') v
-                      using (vehicle_id, mission_id)
-                    order by 1, 2""").fetchall()
-                cols = ["vehicle", "mission", "type", "site", "h", "km", "avg+ kW", "peak20 kW",
-                        "E+ kWh", "E- kWh", "err avg+ %"]
-                con.close()
-                if rows:
-                    lines.append(markdown_table(cols, rows, lambda x: "" if x is None else str(x), align=True))
+            keys = [tuple(k.split(".", 1)) for k in self.done]
+            con = connect(self.lake)
+            con.execute("CREATE TEMP TABLE _done (vehicle_id VARCHAR, mission_id VARCHAR)")
+            con.executemany("INSERT INTO _done VALUES (?, ?)", keys)
+            rows = con.execute("""
+                select s.vehicle_id, s.mission_id, m.vehicle_type, coalesce(m.site, '') as site,
+                       round(s.maneuver_time_h, 2) as hours, round(s.distance_km, 1) as km,
+                       coalesce(printf('%.1f ± %.1f', s.avg_positive_power_kw, s.avg_positive_power_sigma_kw),
+                                printf('%.1f', s.avg_positive_power_kw)) as avg_pos_kw,
+                       round(s.peak20_avg_positive_kw, 1) as peak20_kw,
+                       coalesce(printf('%.2f ± %.2f', s.positive_energy_kwh, s.positive_energy_sigma_kwh),
+                                printf('%.2f', s.positive_energy_kwh)) as e_pos_kwh,
+                       coalesce(printf('%.2f ± %.2f', s.negative_energy_kwh, s.negative_energy_sigma_kwh),
+                                printf('%.2f', s.negative_energy_kwh)) as e_neg_kwh,
+                       round(v.ape_avg_positive * 100, 1) as ape_pct
+                from mission_summary s join missions m using (vehicle_id, mission_id)
+                semi join _done d using (vehicle_id, mission_id)
+                left join (select * from validation where segment = 'all') v
+                  using (vehicle_id, mission_id)
+                order by 1, 2""").fetchall()
+            cols = ["vehicle", "mission", "type", "site", "h", "km", "avg+ kW", "peak20 kW",
+                    "E+ kWh", "E- kWh", "err avg+ %"]
+            con.close()
+            if rows:
+                lines.append(markdown_table(cols, rows, lambda x: "" if x is None else str(x), align=True))
         except Exception as e:  # the summary is a convenience; never hide the ingest result
             lines.append(f"(summary table unavailable: {e})")
         for k, msg in self.failed.items():
@@ -199,21 +212,18 @@ def ingest(landing: str | Path, lake: str | Path, *, force: bool = False, progre
     check_lake_outside_landing(landing, lake)
     timeout_s = MISSION_TIMEOUT_S if timeout_s is None else timeout_s
     summary = IngestSummary(lake=lake)
-    scan = scan_landing(landing)
+    with HashIndex(default_state_dir(lake)) as index:
+        scan = scan_landing(landing, hash_cache=index)
     summary.problems = scan.problems
     for p in scan.problems:
         print(f"mobility: skipped: {p}", file=sys.stderr)
     lk = Lake(lake)
+    known = {} if force else ingested_fingerprints(lk)
     todo = []
     for m in scan.missions:
-        if not force:
-            try:
-                old = lk.read("missions", m.vehicle_id, m.mission_id)
-                if old.height and old["fingerprint"][0] == m.fingerprint and old["status"][0] == "ok":
-                    summary.skipped.append(m.key)
-                    continue
-            except Exception:
-                pass
+        if known.get((m.vehicle_id, m.mission_id)) == m.fingerprint:
+            summary.skipped.append(m.key)
+            continue
         todo.append(m)
     instance = instance or _instance()
     resources = build_resources(landing, lake)
@@ -251,16 +261,32 @@ def ingest(landing: str | Path, lake: str | Path, *, force: bool = False, progre
     if bar:
         bar.close()
     try:
-        res = dg.materialize([fleet_catalog], resources=resources, instance=instance, run_config=QUIET,
-                             raise_on_error=False)
-        if not res.success:
-            summary.catalog_error = error_message(res, Path(lake) / "fleet.duckdb")
+        if todo:
+            res = dg.materialize([fleet_catalog], resources=resources, instance=instance, run_config=QUIET,
+                                 raise_on_error=False)
+            if not res.success:
+                summary.catalog_error = error_message(res, Path(lake) / "fleet.duckdb")
+        else:  # nothing ingested: no run; the catalog is refreshed only if the lake changed meanwhile
+            ensure_catalog(lake)
     except Exception as e:  # noqa: BLE001
         summary.catalog_error = one_line(e, Path(lake) / "fleet.duckdb")
     if summary.catalog_error:
         print(f"mobility: error: catalog not rebuilt: {summary.catalog_error}", file=sys.stderr)
     summary.seconds = time.time() - t0
     return summary
+
+
+def ingested_fingerprints(lk: Lake) -> dict[tuple[str, str], str]:
+    """(vehicle_id, mission_id) -> fingerprint of every mission ingested with status ok, from one
+    read of the ``missions`` table."""
+    try:
+        df = lk.read_table("missions", columns=["fingerprint", "status"])
+    except Exception:  # noqa: BLE001 - no missions table yet, or an old one without the columns
+        return {}
+    if not df.height or "fingerprint" not in df.columns:
+        return {}
+    ok = df.filter(pl.col("status") == "ok")
+    return dict(zip(zip(ok["vehicle_id"].to_list(), ok["mission_id"].to_list()), ok["fingerprint"].to_list()))
 
 
 def failed_missions(lake: str) -> pl.DataFrame:

@@ -1,8 +1,10 @@
-"""Dagster resources: the landing folder, the Parquet lake, the DuckDB catalog, the vehicle catalog.
+"""Dagster resources: the landing folder, the lake (Delta tables), the DuckDB catalog, the vehicle
+catalog.
 
 Locations come from the environment, with defaults inside the project folder:
 ``MOBILITY_LANDING`` (default ``./landing``) and ``MOBILITY_LAKE`` (default ``./lake``; a local
-folder or an fsspec URL such as ``s3://bucket/lake``).
+folder or an object-store URL such as ``s3://bucket/lake``, credentials and endpoint from the
+``AWS_*`` variables). ``MOBILITY_STATE_DIR`` moves the ingest state (``mobility.state``).
 """
 
 import os
@@ -32,7 +34,8 @@ class LandingResource(dg.ConfigurableResource):
 
 
 class LakeResource(dg.ConfigurableResource):
-    """The Parquet lake (hive layout, atomic writes) and its DuckDB catalog ``fleet.duckdb``."""
+    """The lake (Delta tables, whole-mission publishing: ``mobility.lake``) and its DuckDB catalog
+    ``fleet.duckdb`` (``mobility.catalog``)."""
 
     root: str
 
@@ -43,6 +46,20 @@ class LakeResource(dg.ConfigurableResource):
         from mobility.catalog import rebuild_catalog
 
         return rebuild_catalog(self.root)
+
+    def refresh_catalog(self) -> dict:
+        """Rebuild the catalog only if a table changed since it was built (``ensure_catalog``);
+        returns the rebuild's stats, or ``{"rebuilt": False}``."""
+        from mobility.catalog import ensure_catalog
+
+        st = ensure_catalog(self.root)
+        return {"rebuilt": False} if st is None else {"rebuilt": True, **st}
+
+    def state_dir(self) -> str:
+        """Where the ingest state lives (``mobility.state.default_state_dir``)."""
+        from mobility.state import default_state_dir
+
+        return str(default_state_dir(self.root))
 
 
 class VehicleCatalogResource(dg.ConfigurableResource):

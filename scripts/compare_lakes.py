@@ -2,7 +2,8 @@
 
     python scripts/compare_lakes.py BASE_LAKE NEW_LAKE [--tables a,b] [--rtol 1e-9] [--ignore-extra-columns]
 
-A table is read from, in this order: a Delta table (``<lake>/<table>/_delta_log``), hive-partitioned
+A table is read from, in this order: a Delta table (``<lake>/<table>/_delta_log``: its published rows,
+through ``mobility.lake.Lake.read_table``), hive-partitioned
 Parquet files under ``<lake>/<table>/``, or the view of that name in ``<lake>/fleet.duckdb``. Rows
 are sorted by every column that is not floating point (nor nested), then compared column by column:
 floats within ``rtol`` (relative) or 1e-12 (absolute), NaN equal to NaN, NULL equal to NULL.
@@ -40,9 +41,9 @@ def tables_of(lake: Path) -> set[str]:
 def load(lake: Path, table: str) -> pl.DataFrame | None:
     d = lake / table
     if (d / "_delta_log").is_dir():
-        from deltalake import DeltaTable
+        from mobility.lake import Lake
 
-        return pl.from_arrow(DeltaTable(str(d)).to_pyarrow_table())
+        return Lake(str(lake)).read_table(table)
     if d.is_dir():
         files = sorted(d.rglob("*.parquet"))
         if files:

@@ -1,4 +1,5 @@
-"""The landing sensor adds partitions and requests exactly the new or changed missions."""
+"""The landing sensor adds partitions and requests exactly the new or changed missions; its state
+(hash index, requests) lives outside the cursor and survives a restart (issue 14)."""
 import json
 
 import dagster as dg
@@ -8,9 +9,10 @@ from resources import LakeResource, LandingResource
 
 
 def _eval(instance, landing, cursor=None):
+    lake = landing.parent / "lake"
     ctx = dg.build_sensor_context(instance=instance, cursor=cursor,
                                   resources={"landing": LandingResource(root=str(landing)),
-                                             "lake": LakeResource(root=str(landing.parent / "lake"))})
+                                             "lake": LakeResource(root=str(lake))})
     return landing_sensor(ctx), ctx
 
 
@@ -42,7 +44,35 @@ def test_sensor_new_changed_and_unchanged_missions(tmp_path, straight_mission):
         assert [rr.partition_key for rr in r3.run_requests] == ["veh-a.m2"]
         old_key = [rr.run_key for rr in r1.run_requests if rr.partition_key == "veh-a.m2"][0]
         assert r3.run_requests[0].run_key != old_key
-        assert json.loads(r3.cursor).keys() == {"veh-a.m1", "veh-a.m2"}
+        # the cursor is a short summary, not a map of the fleet
+        assert json.loads(r3.cursor) == {"missions": 2, "requested": 1}
+
+
+def test_sensor_state_survives_a_restart_without_rehashing(tmp_path, monkeypatch, straight_mission):
+    """After a code-server restart (fresh process, no cursor) an unchanged landing is not hashed
+    again: the (path, size, mtime) -> sha256 index is on disk; a new file is hashed once."""
+    import mobility.landing as landing_mod
+
+    landing = tmp_path / "landing"
+    for i in range(3):
+        straight_mission(landing, "veh", f"m{i}", n=20)
+    real = landing_mod.sha256_file
+    calls = []
+    monkeypatch.setattr(landing_mod, "sha256_file", lambda p: calls.append(p) or real(p))
+    with dg.instance_for_test() as instance:
+        r1, _ = _eval(instance, landing)
+        assert len(r1.run_requests) == 3
+        n_files = len(calls)
+        assert n_files >= 3
+        _apply(instance, r1)
+    calls.clear()
+    with dg.instance_for_test() as instance:  # "restart": a new instance, no cursor
+        r2, _ = _eval(instance, landing, None)
+        assert r2.run_requests == [] and calls == []
+        (landing / "veh" / "m1" / "extra.txt").write_text("notes\n")
+        r3, _ = _eval(instance, landing, None)
+        assert [rr.partition_key for rr in r3.run_requests] == ["veh.m1"]
+        assert [p.name for p in calls] == ["extra.txt"]
 
 
 def test_sensor_caps_runs_per_tick(tmp_path, monkeypatch, straight_mission):

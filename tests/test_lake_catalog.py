@@ -1,5 +1,6 @@
-"""The Parquet lake (hive layout, atomic replace, no duplicates) and the DuckDB catalog (views, fleet
-views weighted by time, read-only sessions surviving a rebuild). CONTRACT.md §4."""
+"""The lake (Delta tables, whole-mission publishing, replace without duplicates) and the DuckDB catalog
+(views over the current snapshots, fleet views weighted by time, read-only sessions surviving a
+rebuild, paths relative to the lake). CONTRACT.md §4, issues 14 and 17."""
 from __future__ import annotations
 
 import math
@@ -28,12 +29,13 @@ def mission(vtype: str, site: str) -> pl.DataFrame:
     return pl.DataFrame({"vehicle_type": [vtype], "site": [site], "status": ["ok"]})
 
 
-def test_path_layout_and_id_columns(tmp_path):
+def test_layout_and_id_columns(tmp_path):
     lake = Lake(str(tmp_path))
     p = lake.path("power_1hz", "veh-1", "m_01")
-    assert p == f"{tmp_path.resolve()}/power_1hz/vehicle_id=veh-1/mission_id=m_01/data.parquet"
+    assert p == f"{tmp_path.resolve()}/power_1hz"
     df = pl.DataFrame({"a": [1, 2]})
-    assert lake.write("t1", "veh-1", "m_01", df) == lake.path("t1", "veh-1", "m_01")
+    assert lake.write("t1", "veh-1", "m_01", df) == lake.uri("t1")
+    assert (tmp_path / "t1" / "_delta_log").is_dir()  # a Delta table
     back = lake.read("t1", "veh-1", "m_01")
     assert back.columns == ["vehicle_id", "mission_id", "a"]
     assert back["vehicle_id"].dtype == pl.String and back["mission_id"].to_list() == ["m_01", "m_01"]
@@ -64,10 +66,10 @@ def test_rewrite_replaces_and_empty_clears(tmp_path):
     assert lake.read("power_1hz", "v1", "m1")["x"].to_list() == [9.0]
     lake.write("power_1hz", "v1", "m1", empty(POWER_1HZ))
     back = lake.read("power_1hz", "v1", "m1")
-    assert back.height == 0 and back.columns == ["vehicle_id", "mission_id", *POWER_1HZ]
+    assert back.height == 0 and back.columns[:2] == ["vehicle_id", "mission_id"]
+    assert set(POWER_1HZ) <= set(back.columns)
     assert back.schema["utc"] == pl.Datetime("us")
-    folder = tmp_path / "power_1hz" / "vehicle_id=v1" / "mission_id=m1"
-    assert sorted(os.listdir(folder)) == ["data.parquet"]  # no temp files left behind
+    assert lake.read_table("power_1hz").height == 0  # the old rows are hidden, not duplicated
 
 
 def test_existing_id_columns_are_overwritten(tmp_path):
@@ -75,6 +77,75 @@ def test_existing_id_columns_are_overwritten(tmp_path):
     lake.write("t", "v1", "m1", pl.DataFrame({"mission_id": ["other"], "a": [1]}))
     assert lake.read("t", "v1", "m1").columns == ["vehicle_id", "mission_id", "a"]
     assert lake.read("t", "v1", "m1")["mission_id"].to_list() == ["m1"]
+
+
+def test_types_round_trip_and_unsigned_restored(tmp_path):
+    """Delta has no unsigned ints: frame_id (UInt32 in the contract) is stored widened and comes
+    back as UInt32, in Lake.read and in the catalog's view."""
+    import datetime as dt
+
+    lake = Lake(str(tmp_path))
+    df = pl.DataFrame({"t_log_s": [0.5], "frame_id": pl.Series([2**32 - 1], dtype=pl.UInt32),
+                       "utc": pl.Series([dt.datetime(2011, 5, 1, 12, 0, 0, 123456)], dtype=pl.Datetime("us")),
+                       "files": [[{"path": "a.log", "bytes": 3}]], "n": pl.Series([7], dtype=pl.Int16)})
+    lake.write("can_signals", "v1", "m1", df)
+    back = lake.read("can_signals", "v1", "m1")
+    assert back["frame_id"].dtype == pl.UInt32 and back["frame_id"][0] == 2**32 - 1
+    assert back.drop("vehicle_id", "mission_id").equals(df)
+    rebuild_catalog(str(tmp_path))
+    con = connect(str(tmp_path))
+    assert con.execute("SELECT frame_id, typeof(frame_id) FROM can_signals").fetchone() == (2**32 - 1, "UINTEGER")
+
+
+def test_staged_version_is_invisible_until_published_whole(tmp_path):
+    """Issue 17: a mission becomes visible in all its tables at once. Staged rows of a run are
+    invisible to Lake.read and to the catalog; one publish makes every table current together."""
+    lake = Lake(str(tmp_path))
+    lake.write("frames_1hz", "v1", "m1", pl.DataFrame({"x": [1.0]}))
+    lake.write("power_1hz", "v1", "m1", pl.DataFrame({"p": [1.0]}))
+    rebuild_catalog(str(tmp_path))
+    run = "run-0001"
+    lake.write("frames_1hz", "v1", "m1", pl.DataFrame({"x": [2.0, 2.0]}), version=run)
+    lake.write("power_1hz", "v1", "m1", pl.DataFrame({"p": [2.0, 2.0]}), version=run)
+    assert lake.staged("v1", "m1", run) == ["frames_1hz", "power_1hz"]
+    assert lake.read("frames_1hz", "v1", "m1")["x"].to_list() == [1.0]  # still the old state
+    assert lake.read("frames_1hz", "v1", "m1", version=run)["x"].to_list() == [2.0, 2.0]
+    rebuild_catalog(str(tmp_path))
+    con = connect(str(tmp_path))
+    assert con.execute("SELECT (SELECT count(*) FROM frames_1hz), (SELECT count(*) FROM power_1hz)").fetchone() == (1, 1)
+    out = lake.publish("v1", "m1", run)
+    assert out["tables"] == ["frames_1hz", "power_1hz"]
+    assert lake.read("power_1hz", "v1", "m1")["p"].to_list() == [2.0, 2.0]
+    assert con.execute("SELECT count(*) FROM power_1hz").fetchone()[0] == 1  # old session: old snapshot
+    rebuild_catalog(str(tmp_path))
+    con = connect(str(tmp_path))
+    assert con.execute("SELECT (SELECT count(*) FROM frames_1hz), (SELECT count(*) FROM power_1hz)").fetchone() == (2, 2)
+    assert lake.staged("v1", "m1", run) == []
+
+
+def test_failed_run_keeps_previous_state_and_publish_clears_unwritten_tables(tmp_path):
+    lake = Lake(str(tmp_path))
+    for t in ("gps_fixes", "frames_1hz", "power_1hz"):
+        lake.write(t, "v1", "m1", pl.DataFrame({"x": [1.0]}))
+    # a run that wrote gps_fixes and frames_1hz, then failed (never published)
+    lake.write("gps_fixes", "v1", "m1", pl.DataFrame({"x": [5.0]}), version="failed-run")
+    lake.write("frames_1hz", "v1", "m1", pl.DataFrame({"x": [5.0]}), version="failed-run")
+    lake.discard("v1", "m1", "failed-run")
+    assert [lake.read(t, "v1", "m1")["x"][0] for t in ("gps_fixes", "frames_1hz", "power_1hz")] == [1.0] * 3
+    # a good run that writes only two tables replaces the mission whole: power_1hz is cleared
+    lake.write("gps_fixes", "v1", "m1", pl.DataFrame({"x": [7.0]}), version="good-run")
+    lake.write("frames_1hz", "v1", "m1", pl.DataFrame({"x": [7.0]}), version="good-run")
+    out = lake.publish("v1", "m1", "good-run")
+    assert out["cleared"] == ["power_1hz"]
+    assert lake.missions("power_1hz") == []
+    with pytest.raises(FileNotFoundError):
+        lake.read("power_1hz", "v1", "m1")
+    # maintenance removes superseded and abandoned rows; what readers see does not change
+    before = {t: lake.read_table(t) for t in ("gps_fixes", "frames_1hz")}
+    stats = lake.maintain(grace_hours=0, retention_hours=0)
+    assert stats["tables"]["gps_fixes"]["rows_deleted"] == 2  # the first and the failed version
+    for t, df in before.items():
+        assert lake.read_table(t).equals(df)
 
 
 def test_read_missing_raises(tmp_path):
@@ -90,18 +161,23 @@ def test_delete_mission(tmp_path):
     removed = lake.delete_mission("v1", "m1")
     assert len(removed) == 2
     assert lake.missions("a") == [("v1", "m2")] and lake.missions("b") == [("v1", "m2")]
+    rebuild_catalog(str(tmp_path), tables=["a", "b"])
+    assert connect(str(tmp_path)).execute("SELECT count(*) FROM a").fetchone()[0] == 1
 
 
-def test_fsspec_memory_lake_roundtrip():
-    lake = Lake("memory://lake-test")
-    assert lake.remote
-    lake.write("t", "v1", "m1", pl.DataFrame({"x": [1, 2]}))
-    lake.write("t", "v1", "m1", pl.DataFrame({"x": [3]}))
-    assert lake.read("t", "v1", "m1")["x"].to_list() == [3]
-    assert lake.path("t", "v1", "m1") == "memory://lake-test/t/vehicle_id=v1/mission_id=m1/data.parquet"
-    assert lake.tables() == ["t"] and lake.missions("t") == [("v1", "m1")]
-    lake.delete_mission("v1", "m1")
-    assert lake.missions("t") == []
+def test_moved_lake_reads_its_own_files(tmp_path):
+    """Issue 17: the catalog's paths are relative to the lake, so a moved copy reads its own files
+    (the original is removed: an absolute path would fail)."""
+    import shutil
+
+    src = tmp_path / "lake"
+    _two_missions(src)
+    rebuild_catalog(str(src))
+    dst = tmp_path / "moved" / "select"  # a folder named like an SQL keyword, too
+    shutil.copytree(src, dst)
+    shutil.rmtree(src)
+    con = connect(str(dst))
+    assert con.execute("SELECT sum(seconds) FROM duty_cycle").fetchone()[0] == 100.0
 
 
 def _two_missions(tmp_path) -> Lake:
@@ -158,8 +234,8 @@ def test_reingest_replaces_rows_and_old_session_survives_rebuild(tmp_path):
     lake.write("power_1hz", "v1", "m1", pl.DataFrame({"p_mobility_kw": [1.0, 2.0]}))
     stats = rebuild_catalog(str(tmp_path))
     assert "power_1hz" in stats["views"] and "power_1hz" not in stats["empty_views"]
-    # the session opened before the rebuild keeps working (it sees the files through its views)
-    assert old.execute("SELECT count(*) FROM duty_cycle").fetchone()[0] == 5
+    # the session opened before the rebuild keeps working: it still sees its snapshot, whole
+    assert old.execute("SELECT count(*) FROM duty_cycle").fetchone()[0] == 6
     assert old.execute("SELECT count(*) FROM power_1hz").fetchone()[0] == 0  # its old empty view
     new = connect(str(tmp_path))
     assert new.execute("SELECT count(*) FROM power_1hz").fetchone()[0] == 2
@@ -169,11 +245,12 @@ def test_reingest_replaces_rows_and_old_session_survives_rebuild(tmp_path):
     assert not [f for f in os.listdir(tmp_path) if f.endswith(".tmp")]
 
 
-def test_new_mission_visible_without_rebuild(tmp_path):
+def test_new_mission_visible_after_ensure(tmp_path):
     lake = _two_missions(tmp_path)
     rebuild_catalog(str(tmp_path))
-    con = connect(str(tmp_path))
     lake.write("duty_cycle", "v3", "m7", duty([1.0, 2.0, 3.0]))
+    assert ensure_catalog(str(tmp_path)) is not None
+    con = connect(str(tmp_path))
     assert con.execute("SELECT count(DISTINCT vehicle_id) FROM duty_cycle").fetchone()[0] == 3
 
 
@@ -214,21 +291,13 @@ def test_queries_keep_working_during_concurrent_rebuilds(tmp_path):
     assert results
 
 
-def test_ensure_catalog_rebuilds_only_when_a_table_appears(tmp_path):
+def test_ensure_catalog_rebuilds_only_when_something_changed(tmp_path):
     lake = _two_missions(tmp_path)
     assert ensure_catalog(str(tmp_path)) is not None  # no catalog yet
-    lake.write("duty_cycle", "v3", "m1", duty([1.0, 1.0, 1.0]))
-    assert ensure_catalog(str(tmp_path)) is None  # same tables: the glob views already see it
+    assert ensure_catalog(str(tmp_path)) is None  # nothing changed
     lake.write("power_1hz", "v3", "m1", pl.DataFrame({"p_mobility_kw": [1.0]}))
     assert ensure_catalog(str(tmp_path)) is not None  # power_1hz got its first file
     assert connect(str(tmp_path)).execute("SELECT count(*) FROM power_1hz").fetchone()[0] == 1
     assert ensure_catalog(str(tmp_path)) is None
 
 
-def test_fsspec_lake_catalog():
-    lake = Lake("memory://lake-catalog-test")
-    lake.write("duty_cycle", "v1", "m1", duty([1.0, 2.0, 1.0]))
-    stats = rebuild_catalog("memory://lake-catalog-test")
-    assert "duty_cycle" in stats["views"] and stats["path"].startswith("memory://")
-    con = connect("memory://lake-catalog-test")
-    assert con.execute("SELECT sum(seconds) FROM fleet_duty_cycle_by_vehicle").fetchone()[0] == 4.0

@@ -21,8 +21,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import duckdb
 import pytest
+
+from mobility.catalog import connect
+from mobility.lake import Lake
 
 pytestmark = pytest.mark.slow  # runs the `mobility` CLI in subprocesses (~25 s)
 
@@ -180,7 +182,7 @@ def lake(tmp_path_factory):
     landing, lake = root / "landing", root / "lake"
     _build(landing)
     r = _mobility("ingest", landing, "--lake", lake, "--quiet", cwd=root)
-    con = duckdb.connect(str(lake / "fleet.duckdb"), read_only=True)
+    con = connect(str(lake))  # read-only; the catalog's paths are relative to the lake
     yield {"root": root, "landing": landing, "lake": lake, "run": r, "con": con}
     con.close()
 
@@ -202,8 +204,10 @@ def status(lake, mission):
 def test_lake_layout_and_exit_code(lake):
     # one mission (i-gga-nodate) and the defect missions fail -> exit 2 at the end (CONTRACT §6)
     assert lake["run"].returncode == 2
+    lk = Lake(str(lake["lake"]))
     for t in ("power_1hz", "frames_1hz", "mission_summary", "duty_cycle", "missions"):
-        assert (lake["lake"] / t / "vehicle_id=equinox-2005" / "mission_id=a-straight" / "data.parquet").is_file()
+        assert (lake["lake"] / t / "_delta_log").is_dir()  # one Delta table per table (issue 14)
+        assert lk.exists(t, "equinox-2005", "a-straight")
 
 
 def test_straight_flat_constant_speed(lake):
@@ -358,7 +362,7 @@ def test_reingest_unchanged_no_duplicates(lake):
     before = q(lake, "select count(*), count(distinct (mission_id, utc)) from power_1hz")[0]
     r = _mobility("ingest", lake["landing"], "--lake", lake["lake"], "--quiet", cwd=lake["root"])
     assert "ingested 0 mission(s)" in r.stdout
-    con = duckdb.connect(str(lake["lake"] / "fleet.duckdb"), read_only=True)
+    con = connect(str(lake["lake"]))
     assert con.sql("select count(*), count(distinct (mission_id, utc)) from power_1hz").fetchall()[0] == before
     assert before[0] == before[1]
     con.close()

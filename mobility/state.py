@@ -1,0 +1,140 @@
+"""Persistent ingest state in one SQLite file: the landing's change-detection index and the
+landing sensor's requests.
+
+- :class:`HashIndex` maps ``"<path>|<size>|<mtime_ns>"`` to ``(sha256, kind)``: a file whose path,
+  size and modification time are unchanged is not read again (``mobility.landing.scan_landing``
+  takes it as its ``hash_cache``). It survives restarts (the code server's, the CLI's), so a scan of
+  an unchanged landing reads no file content: its cost is one ``stat`` per file.
+- :class:`RequestLog` records the fingerprint last requested for each mission key (what the
+  sensor's cursor used to hold: a cursor growing with the fleet, rewritten every tick).
+
+The file is ``<state_dir>/ingest_state.sqlite``; :func:`default_state_dir` puts it in
+``<lake>/_state/`` for a local lake, else in ``$MOBILITY_STATE_DIR`` or a per-lake folder under
+``~/.cache/mobility`` (it is a cache of facts about local files: losing it costs one re-hash).
+Writers from several processes are serialised by SQLite (WAL mode, busy timeout).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import sqlite3
+from collections.abc import Iterator, MutableMapping
+from pathlib import Path
+
+STATE_FILE = "ingest_state.sqlite"
+
+
+def default_state_dir(lake_root: str) -> Path:
+    if os.environ.get("MOBILITY_STATE_DIR"):
+        return Path(os.environ["MOBILITY_STATE_DIR"])
+    if "://" not in lake_root or lake_root.startswith("file://"):
+        from mobility.lake import Lake
+
+        return Path(Lake(lake_root).root) / "_state"
+    digest = hashlib.sha256(lake_root.encode()).hexdigest()[:16]
+    return Path.home() / ".cache" / "mobility" / digest
+
+
+def _connect(state_dir: str | os.PathLike) -> sqlite3.Connection:
+    d = Path(state_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    con = sqlite3.connect(d / STATE_FILE, timeout=30.0, isolation_level=None)
+    con.execute("PRAGMA journal_mode=WAL")
+    con.execute("PRAGMA synchronous=NORMAL")
+    con.execute("CREATE TABLE IF NOT EXISTS file_hash (key TEXT PRIMARY KEY, sha256 TEXT, kind TEXT)")
+    con.execute("CREATE TABLE IF NOT EXISTS requested (mission_key TEXT PRIMARY KEY, fingerprint TEXT)")
+    return con
+
+
+class HashIndex(MutableMapping):
+    """``key -> (sha256, kind)`` backed by SQLite; lookups are indexed (O(log n)), new entries are
+    written in one transaction by :meth:`flush` (also on ``close`` / context exit)."""
+
+    def __init__(self, state_dir: str | os.PathLike):
+        self._con = _connect(state_dir)
+        self._pending: dict[str, tuple[str, str]] = {}
+
+    def __getitem__(self, key: str) -> tuple[str, str]:
+        if key in self._pending:
+            return self._pending[key]
+        row = self._con.execute("SELECT sha256, kind FROM file_hash WHERE key = ?", (key,)).fetchone()
+        if row is None:
+            raise KeyError(key)
+        return row[0], row[1]
+
+    def __contains__(self, key) -> bool:
+        try:
+            self[key]
+            return True
+        except KeyError:
+            return False
+
+    def __setitem__(self, key: str, value: tuple[str, str]) -> None:
+        self._pending[key] = (value[0], value[1])
+
+    def __delitem__(self, key: str) -> None:
+        self._pending.pop(key, None)
+        self._con.execute("DELETE FROM file_hash WHERE key = ?", (key,))
+
+    def __iter__(self) -> Iterator[str]:
+        self.flush()
+        return iter([r[0] for r in self._con.execute("SELECT key FROM file_hash")])
+
+    def __len__(self) -> int:
+        self.flush()
+        return self._con.execute("SELECT count(*) FROM file_hash").fetchone()[0]
+
+    def flush(self) -> None:
+        if not self._pending:
+            return
+        with self._con:
+            self._con.execute("BEGIN")
+            self._con.executemany("INSERT OR REPLACE INTO file_hash VALUES (?, ?, ?)",
+                                  [(k, v[0], v[1]) for k, v in self._pending.items()])
+        self._pending.clear()
+
+    def prune(self, live_keys: set[str]) -> int:
+        """Drop entries of files that no longer exist as (path, size, mtime): bounded state."""
+        self.flush()
+        dead = [k for (k,) in self._con.execute("SELECT key FROM file_hash") if k not in live_keys]
+        with self._con:
+            self._con.execute("BEGIN")
+            self._con.executemany("DELETE FROM file_hash WHERE key = ?", [(k,) for k in dead])
+        return len(dead)
+
+    def close(self) -> None:
+        self.flush()
+        self._con.close()
+
+    def __enter__(self) -> HashIndex:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class RequestLog:
+    """The fingerprint last requested per mission key (the landing sensor's memory)."""
+
+    def __init__(self, state_dir: str | os.PathLike):
+        self._con = _connect(state_dir)
+
+    def get(self, mission_key: str) -> str | None:
+        row = self._con.execute("SELECT fingerprint FROM requested WHERE mission_key = ?",
+                                (mission_key,)).fetchone()
+        return row[0] if row else None
+
+    def set_many(self, items: dict[str, str]) -> None:
+        if items:
+            with self._con:
+                self._con.execute("BEGIN")
+                self._con.executemany("INSERT OR REPLACE INTO requested VALUES (?, ?)", list(items.items()))
+
+    def forget(self, keys: list[str]) -> None:
+        if keys:
+            with self._con:
+                self._con.execute("BEGIN")
+                self._con.executemany("DELETE FROM requested WHERE mission_key = ?", [(k,) for k in keys])
+
+    def close(self) -> None:
+        self._con.close()

@@ -1,0 +1,44 @@
+"""Lake maintenance as a Dagster job on a schedule: clean-up of superseded rows, compaction,
+vacuum, then a catalog refresh (``mobility.lake.Lake.maintain``).
+
+It never blocks readers or writers: writers only append (compaction commits do not conflict with
+appends; delta-rs retries), readers query the catalog's snapshot, whose files vacuum keeps
+(``keep_versions`` = the versions the current catalog lists) and any file for ``retention_hours``.
+Settings: ``MOBILITY_MAINTENANCE_CRON`` (default hourly at minute 30), ``MOBILITY_GRACE_HOURS`` (1)
+and ``MOBILITY_RETENTION_HOURS`` (24).
+"""
+import os
+
+import dagster as dg
+
+from resources import LakeResource
+
+
+@dg.op(description="Delete rows of superseded versions, compact small files, vacuum (keeping the "
+                   "files the current catalog lists), refresh the catalog.")
+def maintain_lake(context: dg.OpExecutionContext, lake: LakeResource) -> dg.Nothing:
+    from mobility.catalog import catalog_versions, ensure_catalog
+
+    keep = catalog_versions(lake.root) or {}
+    stats = lake.lake().maintain(grace_hours=float(os.environ.get("MOBILITY_GRACE_HOURS", "1")),
+                                 retention_hours=float(os.environ.get("MOBILITY_RETENTION_HOURS", "24")),
+                                 keep_versions=keep)
+    cat = ensure_catalog(lake.root)
+    files = {t: (s["files_before"], s["files_after"]) for t, s in stats["tables"].items()}
+    context.log.info(f"maintenance: files before/after per table {files}")
+    context.add_output_metadata({"files": dg.MetadataValue.json(files),
+                                 "catalog_rebuilt": dg.MetadataValue.bool(cat is not None)})
+
+
+@dg.job(description="Compaction and clean-up of the lake (Delta optimize/vacuum), then the catalog.",
+        executor_def=dg.in_process_executor, tags={"dagster/concurrency_key": "lake_maintenance"})
+def lake_maintenance():
+    maintain_lake()
+
+
+lake_maintenance_schedule = dg.ScheduleDefinition(
+    name="lake_maintenance_hourly", job=lake_maintenance,
+    cron_schedule=os.environ.get("MOBILITY_MAINTENANCE_CRON", "30 * * * *"),
+    default_status=dg.DefaultScheduleStatus.RUNNING,
+    description="Compact the lake's small per-mission files and remove superseded rows.",
+)
