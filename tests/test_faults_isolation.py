@@ -54,7 +54,7 @@ def _bad_cases(straight_mission, landing: Path, tmp: Path) -> dict[str, str]:
     mk("f-boom", 'vehicle = "equinox-2005"\nsite = "boom"\n')
     expect["f-boom"] = f"{landing / 'f-boom' / 'm'}: step power_1hz failed: RuntimeError: injected fault"
     mk("g-diskfull")
-    expect["g-diskfull"] = "power_1hz/vehicle_id=g-diskfull/mission_id=m/data.parquet: No space left on device"
+    expect["g-diskfull"] = "lake/power_1hz: No space left on device"  # Lake.path: the Delta table (issue 14)
     mk("h-hang", 'vehicle = "equinox-2005"\nsite = "hang"\n')
     expect["h-hang"] = "not finished within"
     mk("i-badtoml", 'vehicle = "equinox-2005"\nsite = \n')
