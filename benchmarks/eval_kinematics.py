@@ -52,7 +52,7 @@ def run(path: Path, kinematics: str):
     gps = pipeline.stage_gps(mission, cfg)
     can = pipeline.stage_can(mission, cfg)
     t1 = time.process_time()
-    fr = pipeline.stage_frames(gps, cfg, can if can.frames else None)
+    fr = pipeline.stage_frames(gps, cfg, can if can.n_frames else None)
     t2 = time.process_time()
     power = pipeline.stage_power(fr.frames, cfg, pipeline.load_terrain_for(mission))
     aggs = pipeline.stage_aggregates(fr.frames, power, cfg, fr.alignment, fr.info)
@@ -87,13 +87,14 @@ def metrics(power: pl.DataFrame, truth: pl.DataFrame, summary: pl.DataFrame) -> 
         out["coverage_1s"] = float(np.mean(np.abs(d1[ok]) <= 1.96 * s[ok]))
     else:
         out["coverage_1s"] = float("nan")
-    # positive energy of the whole mission (valid seconds, as the summary) against the truth
-    e_true = float(truth.join(power.select("utc"), on="utc")["p_mobility_kw"].clip(0, None).sum() / 3600.0)
+    # positive energy over the valid seconds (as the summary's) against the truth's on those seconds
+    valid = power.filter(pl.col("valid")).select("utc")
+    e_true = float(truth.join(valid, on="utc")["p_mobility_kw"].clip(0, None).sum() / 3600.0)
     out["e_pos"] = float(summary["positive_energy_kwh"][0])
     sig = summary["positive_energy_sigma_kwh"][0] if "positive_energy_sigma_kwh" in summary.columns else None
     out["e_pos_sigma"] = float("nan") if sig is None else float(sig)
     out["e_pos_true"] = e_true
-    out["e_pos_true_1s"] = float(truth.join(power.select("utc"), on="utc")["p_mobility_mean_kw"]
+    out["e_pos_true_1s"] = float(truth.join(valid, on="utc")["p_mobility_mean_kw"]
                                  .clip(0, None).sum() / 3600.0)
     return out
 
