@@ -44,6 +44,9 @@ def gps_fixes(context: dg.AssetExecutionContext, landing: LandingResource, lake:
     lk = lake.lake()
     path = lk.write("gps_fixes", v, m, gps.fixes)
     lk.write("rejects_nmea", v, m, gps.rejects)
+    lk.write("gps_meta", v, m, pipeline.gps_meta_row(gps))
+    for w in gps.stats.get("warnings", []):
+        context.log.warning(w)
     n_valid = gps.fixes.filter(fix_expr(gps.fixes)).height
     span = None
     if gps.fixes.height:
@@ -88,7 +91,11 @@ def can_signals(context: dg.AssetExecutionContext, landing: LandingResource, lak
     lk.write("can_gnss", v, m, can.gnss_pairs if can.gnss_pairs is not None else
              pl.DataFrame(schema={"t_log_s": pl.Float64, "gnss_utc_s": pl.Float64}))
     lk.write("can_meta", v, m, pl.DataFrame({"frames": [can.n_frames],
-                                             "start_utc": pl.Series([can.start_utc], dtype=schemas.UTC)}))
+                                             "start_utc": pl.Series([can.start_utc], dtype=schemas.UTC),
+                                             "warnings": pl.Series([can.stats.get("warnings", [])],
+                                                                   dtype=pl.List(pl.String))}))
+    for w in can.stats.get("warnings", []):
+        context.log.warning(w)
     md = table_metadata(sample, path, frames=can.n_frames, rejects=can.rejects.height, stats=can.stats)
     md["dagster/row_count"] = dg.MetadataValue.int(int(can.stats.get("n_signals", 0)))
     return dg.MaterializeResult(metadata=md, check_results=[schema_check("can_signals", sample)])
@@ -134,6 +141,8 @@ def frames_1hz(context: dg.AssetExecutionContext, landing: LandingResource, lake
     fr = pipeline.stage_frames(pipeline.GpsStage(fixes, pl.DataFrame(), {}), cfg, can)
     path = lk.write("frames_1hz", v, m, fr.frames)
     lk.write("mission_info", v, m, pipeline.info_table(fr.info))
+    for w in fr.info.get("warnings", []):
+        context.log.warning(w)
     return dg.MaterializeResult(
         metadata=table_metadata(fr.frames, path, info={k: (x if isinstance(x, int | float | str | bool) or x is None else str(x))
                                                         for k, x in fr.info.items()}),
@@ -208,9 +217,17 @@ def missions(context: dg.AssetExecutionContext, landing: LandingResource, lake: 
     fixes = _read(lk, "gps_fixes", v, m)
     meta = _read(lk, "can_meta", v, m)
     rej = _read(lk, "rejects", v, m)
+    gps_meta = _read(lk, "gps_meta", v, m)
+    info = pipeline.info_from_table(_read(lk, "mission_info", v, m))
+
+    def listed(df):
+        return {"warnings": df["warnings"][0].to_list()} if df.height and "warnings" in df.columns \
+            and df["warnings"][0] is not None else {}
+
     row = pipeline.missions_row(mission, cfg, fixes=fixes,
                                 can_frames=int(meta["frames"][0]) if meta.height else 0,
-                                rejects=rej.height)
+                                rejects=rej.height,
+                                warnings=pipeline.mission_warnings(listed(gps_meta), listed(meta), info))
     path = lk.write("missions", v, m, row)
     return dg.MaterializeResult(metadata=table_metadata(row, path, fingerprint=mission.fingerprint,
                                                         files=len(mission.files)),

@@ -38,6 +38,13 @@ __all__ = [
 ]
 
 THESIS_DRIFT = 0.996994  # Bozdech 2011, Sec. 4.3.2 (MODEL.md): CAN s per GPS s
+ZONE_STEP_S = 900.0  # time zones are whole quarter hours from UTC (+5:30 India, +5:45 Nepal)
+MAX_ZONE_STEPS = 56  # ±14 h (UTC−12 … UTC+14)
+HOURS_OFF_PEAK_SHARE = 0.8
+"""A clock-offset candidate near the prior (then at whole quarter hours from it) is taken when its
+correlation peak is at least this share of the best peak at any offset."""
+MIN_FAR_PEAK = 0.5
+"""An offset found anywhere (no prior, or far from it) needs at least this correlation peak."""
 
 
 @dataclass(frozen=True)
@@ -239,7 +246,9 @@ def estimate_clock(t_log_s, can_speed_mps, gps_utc_s, gps_speed_mps, *,
 
     Steps: (1) coarse: masked normalised cross-correlation of 1 s bin means over every shift (and,
     for logs longer than 10 min, a grid of drifts within ±``max_drift_dev``), optionally limited to
-    ``offset_prior_s ± search_s``; (2) fine: windows of ``window_s`` logger seconds (default
+    ``offset_prior_s ± search_s``, else whole quarter hours from it (a logger on local time),
+    else any overlap (a clock never set; ``details["clock_off_prior_h"]`` says how far from the
+    prior the clock was found); (2) fine: windows of ``window_s`` logger seconds (default
     120 s, or a third of a short log) correlated at ``dt`` = 0.1 s within ±3 s of the coarse map,
     peak refined by a parabola; windows with speed std < ``min_speed_std_mps`` carry no timing
     information and are skipped; (3) robust weighted line fit of the window times
@@ -263,11 +272,14 @@ def estimate_clock(t_log_s, can_speed_mps, gps_utc_s, gps_speed_mps, *,
     drifts = ([fixed_drift] if fixed_drift is not None
               else list(1.0 / (1.0 + np.linspace(-max_drift_dev, max_drift_dev,
                                                  int(round(2 * max_drift_dev / 0.00025)) + 1))))
-    # --- coarse, 1 s bins
+    # --- coarse, 1 s bins. With a prior the peak is searched (a) near it, (b) near it plus whole
+    # quarter hours up to ±14 h (a logger set to local time: time zones are whole quarter hours
+    # from UTC), (c) at any offset where the two speed traces overlap (a clock never set); the
+    # first of these whose peak is within HOURS_OFF_PEAK_SHARE of the best peak anywhere wins.
     g0 = np.floor(g[0])
     ng = int(np.ceil(g[-1] - g0)) + 1
     a = _bin_mean(g, w, g0, 1.0, ng)
-    best = (-np.inf, None, None)
+    cands = {"prior": (-np.inf, None, None), "zone": (-np.inf, None, None), "any": (-np.inf, None, None)}
     for d in drifts:
         tu = t / d
         t0 = np.floor(tu[0])
@@ -277,17 +289,42 @@ def estimate_clock(t_log_s, can_speed_mps, gps_utc_s, gps_speed_mps, *,
         lags, ncc, _ = masked_ncc(a, b, min_ov)
         # shift k: b[j] (utc-ish t0 + j) ~ a[j + k] (g0 + j + k)  =>  offset = g0 + k - t0
         offs = g0 + lags - t0
+        masks = {"any": np.ones(len(offs), bool)}
         if offset_prior_s is not None and search_s is not None:
-            ncc = np.where(np.abs(offs - offset_prior_s) <= search_s, ncc, np.nan)
-        if not np.isfinite(ncc).any():
-            continue
-        i = int(np.nanargmax(ncc))
-        if ncc[i] > best[0]:
-            best = (float(ncc[i]), d, float(offs[i] + _parabolic(ncc, i)))
+            rel = offs - offset_prior_s
+            masks["prior"] = np.abs(rel) <= search_s
+            q = np.round(rel / ZONE_STEP_S)
+            masks["zone"] = (np.abs(rel - q * ZONE_STEP_S) <= search_s) & (np.abs(q) <= MAX_ZONE_STEPS)
+        for kind, msk in masks.items():
+            nk = np.where(msk, ncc, np.nan)
+            if not np.isfinite(nk).any():
+                continue
+            i = int(np.nanargmax(nk))
+            if nk[i] > cands[kind][0]:
+                cands[kind] = (float(nk[i]), d, float(offs[i] + _parabolic(nk, i)))
+    if offset_prior_s is None or search_s is None:
+        order = ["any"]
+    else:
+        order = ["prior", "zone", "any"]
+    top = cands["any"][0]
+    best, how = (-np.inf, None, None), None
+    for kind in order:
+        pk = cands[kind][0]
+        if cands[kind][1] is not None and pk >= HOURS_OFF_PEAK_SHARE * top and (kind != "any" or pk >= MIN_FAR_PEAK
+                                                                              or len(order) == 1):
+            best, how = cands[kind], kind
+            break
     if best[1] is None:
         return ClockFit(np.nan, np.nan, np.nan, 0.0, "none",
-                        {"reason": "CAN and GPS speed do not overlap (no correlation peak)"})
+                        {"reason": "CAN and GPS speed do not overlap (no correlation peak)"
+                         if not np.isfinite(top) else
+                         f"no correlation peak near the expected clock offset nor whole hours from it "
+                         f"(best peak anywhere {top:.2f} < {MIN_FAR_PEAK})"})
     peak0, d0, o0 = best
+    far = {}
+    if how in ("zone", "any") and offset_prior_s is not None and search_s is not None:
+        off_h = (o0 - offset_prior_s) / 3600.0
+        far = {"clock_off_prior_h": round(off_h, 3), "clock_search": how}
     # --- fine windows
     W = window_s if window_s is not None else min(120.0, max(span_log / 3.0, 10.0))
     S = 3.0
@@ -322,7 +359,7 @@ def estimate_clock(t_log_s, can_speed_mps, gps_utc_s, gps_speed_mps, *,
         peaks.append(float(ncc[i]))
         weights.append(max(float(ncc[i]), 0.0) ** 2 * np.nanstd(bw))
     info = {"coarse_offset_s": o0, "coarse_drift": d0, "coarse_peak": peak0, "window_s": W,
-            "n_windows": len(centres)}
+            "n_windows": len(centres), **far}
     if len(centres) == 0:
         return ClockFit(o0, d0, np.nan, float(max(peak0, 0.0)) * 0.5, "xcorr-coarse", info)
     c = np.array(centres)
@@ -558,6 +595,12 @@ def align(gps: GpsSpeeds, can: CanTiming | None, *, gps_lag_s: float, gps_lag_so
     can_note = None
     if clock.method == "none" or not np.isfinite(clock.offset_s):
         can_note = "CAN could not be aligned to UTC: " + str(clock.details.get("reason", ""))
+        if auto and pos_fit is not None:  # the other estimator, not silently the default
+            lag.use(pos_fit, "auto-positions", "CAN could not be aligned: the lag from speed over ground "
+                    "against speed from positions")
+        elif auto:
+            lag.note = ("gps_lag_s = auto, CAN could not be aligned and the positions could not give the "
+                        "lag: default lag used")
     elif auto and independent and can.t_log_s is not None:
         fit = estimate_lag(to_utc(can.t_log_s, clock.offset_s, clock.drift), can.speed_mps, gps_t, gps_v)
         if np.isfinite(fit.lag_s) and fit.confidence >= MIN_LAG_CONFIDENCE:

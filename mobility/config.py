@@ -29,11 +29,22 @@ KINEMATICS = ("smoother", "thesis")
 DEFAULT_KINEMATICS = "smoother"
 RECEIVER_PROFILES = ("autonomous", "dgps", "rtk")  # mobility.kinematics.PROFILES
 DEFAULT_UNCERTAINTY_DRAWS = 200
+GRADE_METHODS = ("motion", "thesis")
+CAN_KEYS = ("dbc", "engine_speed_rpm", "engine_torque", "wheel_speed_rpm", "wheel_speed", "vehicle_speed",
+            "clutch_engaged", "brake_on", "gear", "drawbar_n", "reference_torque_nm", "clock_offset_s",
+            "clock_drift")
+"""Keys of the ``[can]`` table (signal mappings, DBC files, reference torque, logger clock)."""
+GPS_MAPPING_KEYS = ("latitude", "longitude", "altitude", "speed", "time", "fix", "satellites", "course",
+                    "position_accuracy", "altitude_accuracy", "speed_accuracy")
+GPS_KEYS = GPS_MAPPING_KEYS + ("fix_values",)
+"""Keys of the ``[gps]`` table (GNSS on a CAN bus, ``mobility.can.gnss``)."""
+GPS_FIX_VALUES = ("ublox", "gga", "flag")
 
 KNOWN_KEYS = {
     "vehicle", "site", "date", "gps_lag_s", "elevation_filter_s", "ci_kpa", "motion_resistance",
     "hdop_max", "drawbar_n", "drawbar_angle_deg", "atmosphere", "can", "step", "soil", "min_sats", "allow_no_checksum",
     "gap_split_s", "duty_bins_kw", "notes", "description", "kinematics", "receiver", "uncertainty_draws",
+    "grade_method", "grade_window_m", "max_grade", "gps",
 }
 
 
@@ -87,6 +98,10 @@ class MissionConfig:
     uncertainty_draws: int = DEFAULT_UNCERTAINTY_DRAWS
     allow_no_checksum: bool = False
     gap_split_s: float = 5.0
+    grade_method: str = "motion"  # P_grade from the road travelled (mobility.grade); "thesis": Eq. 9 as printed
+    grade_window_m: float = 100.0  # m, distance window of the grade fit (mobility.grade.WINDOW_M)
+    max_grade: float = 0.6  # steeper grades are flagged (military wheeled vehicles are rated to 60 %)
+    gps: dict[str, Any] = field(default_factory=dict)  # [gps]: GNSS signals on a CAN bus
 
 
 def _field_defaults(cls) -> dict[str, Any]:
@@ -108,6 +123,8 @@ MISSION_RANGES = {
     "drawbar_angle_deg": Range(-90.0, 90.0, "deg"),
     "gap_split_s": Range(0.0, 86400.0, "s", lo_open=True),
     "uncertainty_draws": Range(0, 10000, "draws", integer=True),
+    "grade_window_m": Range(5.0, 5000.0, "m"),  # mobility.grade: the fit needs 10 m of road at least
+    "max_grade": Range(0.0, 10.0, "", lo_open=True),  # rise / run; 1.0 = 45°
     "atmosphere.pressure_kpa": Range(1.0, 200.0, "kPa"),
     "atmosphere.temperature_c": Range(-100.0, 100.0, "°C"),  # not below absolute zero, nor boiling
     "atmosphere.air_density_kg_m3": Range(0.0, 5.0, "kg/m³", lo_open=True),
@@ -179,6 +196,25 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
     can = d.get("can", {}) or {}
     if not isinstance(can, dict):
         raise InputError(src, "'can' must be a table")
+    unknown = sorted(set(can) - set(CAN_KEYS))
+    if unknown:
+        raise InputError(src, f"unknown key(s) in [can] {unknown}; known keys: {sorted(CAN_KEYS)}")
+    gps = d.get("gps", {}) or {}
+    if not isinstance(gps, dict):
+        raise InputError(src, "'gps' must be a table")
+    unknown = sorted(set(gps) - set(GPS_KEYS))
+    if unknown:
+        raise InputError(src, f"unknown key(s) in [gps] {unknown}; known keys: {sorted(GPS_KEYS)}")
+    for k in GPS_MAPPING_KEYS:
+        if k in gps and not isinstance(gps[k], str):
+            raise InputError(src, f"[gps] '{k}' must be a \"Message.Signal\" name, got {gps[k]!r}")
+    if gps and not {"latitude", "longitude"} <= set(gps):
+        raise InputError(src, "[gps] needs 'latitude' and 'longitude' (\"Message.Signal\" names)")
+    if gps.get("fix_values", "ublox") not in GPS_FIX_VALUES:
+        raise InputError(src, f"[gps] 'fix_values' must be one of {GPS_FIX_VALUES}, got {gps['fix_values']!r}")
+    grade_method = d.get("grade_method", D["grade_method"])
+    if grade_method not in GRADE_METHODS:
+        raise InputError(src, f"'grade_method' must be one of {GRADE_METHODS}, got {grade_method!r}")
     drawbar = d.get("drawbar_n", D["drawbar_n"])
     if isinstance(drawbar, str):  # a CAN signal "Message.Signal" giving the drawbar load in N
         if "drawbar_n" in can and can["drawbar_n"] != drawbar:
@@ -217,6 +253,10 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
         uncertainty_draws=draws,
         allow_no_checksum=allow,
         gap_split_s=_float(src, d, "gap_split_s", D["gap_split_s"]),
+        grade_method=grade_method,
+        grade_window_m=_float(src, d, "grade_window_m", D["grade_window_m"]),
+        max_grade=_float(src, d, "max_grade", D["max_grade"]),
+        gps=gps,
     )
 
 

@@ -62,6 +62,8 @@ import numpy as np
 import polars as pl
 from pyproj import Geod, Transformer
 
+from mobility import fixes as _fixes
+from mobility import grade as _grade
 from mobility.clock import Alignment, CanTiming, GpsSpeeds, align, plain
 from mobility.config import MissionConfig
 from mobility.errors import InputError
@@ -81,10 +83,10 @@ CAN_INPUTS = ("engine_speed_rpm", "engine_torque_nm", "wheel_speed_rpm", "wheel_
 # --------------------------------------------------------------------------- projection
 
 def fix_expr(fixes: pl.DataFrame) -> pl.Expr:
-    """An epoch with a fix: GGA quality > 0, or, for epochs without GGA (RMC/GLL/GNS only:
-    fix_quality null), a gpsd-style mode of 2D/3D (RMC status A) where the reader gives one."""
-    rmc = (pl.col("mode") >= 2).fill_null(False) if "mode" in fixes.columns else pl.lit(True)
-    return (pl.col("fix_quality") > 0).fill_null(False) | (pl.col("fix_quality").is_null() & rmc)
+    """An epoch with a fix a power model may use (:func:`mobility.fixes.fix_expr`: GGA quality 1-5,
+    or for epochs without GGA a 2D/3D mode; never dead reckoning, manual input, simulator, RMC
+    status V or mode N)."""
+    return _fixes.fix_expr(fixes)
 
 
 def utm_epsg(lat_deg: float, lon_deg: float) -> int:
@@ -317,8 +319,15 @@ def reduce_to_1hz(f: pl.DataFrame) -> pl.DataFrame:
         .otherwise(None).alias("course_deg"),
         pl.lit(True).alias("has_fix"),
     ).drop(["_cs", "_cc", "_has_course"]))
-    # seconds with epochs but no valid fix
-    allsec = e.group_by("sec").agg(pl.len().alias("n_all"))
+    # seconds with epochs but no valid fix; the kind of their epochs (simulator > manual > dead
+    # reckoning > no fix: the most specific reason wins)
+    rank = {"simulator": 0, "manual": 1, "dead_reckoning": 2, "no_fix": 3, "fix": 4}
+    kinds = (e.select("sec", pl.col("_kind").replace_strict(rank, default=3, return_dtype=pl.Int8).alias("_r"))
+             if "_kind" in e.columns else e.select("sec", pl.lit(3, pl.Int8).alias("_r")))
+    allsec = e.group_by("sec").agg(pl.len().alias("n_all")).join(
+        kinds.group_by("sec").agg(pl.col("_r").min()), on="sec", how="left").with_columns(
+        pl.col("_r").replace_strict({v: k for k, v in rank.items()}, default="no_fix",
+                                    return_dtype=pl.String).alias("epoch_kind")).drop("_r")
     out = allsec.join(g, on="sec", how="left").with_columns(pl.col("has_fix").fill_null(False))
     for c in ("speed_mps", "_h", "x_m", "y_m", "lat_deg", "lon_deg"):
         out = out.with_columns(pl.col(c).fill_nan(None))
@@ -344,22 +353,74 @@ def _can_speed_samples(can: pl.DataFrame, radius_m: float | None):
     return s["t_log_s"].to_numpy(), s["value"].to_numpy(), src
 
 
+POLLED_INPUTS = ("engine_speed_rpm", "engine_torque_nm", "engine_torque_pct", "vehicle_speed_mps")
+"""Inputs an OBD-II logger polls (one PID after another, often seconds apart)."""
+POLL_MIN_SPACING_S = 1.5  # an input sampled more sparsely than this is "polled"
+POLL_MAX_GAP_S = 15.0  # ... and filled between two polls at most this far apart
+
+
+def _fill_polled(agg: pl.DataFrame, c: pl.DataFrame) -> tuple[pl.DataFrame, dict[str, int]]:
+    """Per-second means of polled inputs (median sample spacing > ``POLL_MIN_SPACING_S``) filled in
+    the seconds between two polls by linear interpolation in UTC, where the two polls are at most
+    min(2.5 × the median spacing, ``POLL_MAX_GAP_S``) apart: an OBD-II logger asking 28 PIDs in
+    turn gives engine speed and torque 3 s apart every 7 s (CSS 7512BE4D), never in one second.
+    Returns rows (sec, input, mean, filled=True) for the filled seconds, and the seconds filled per
+    input."""
+    rows, counts = [], {}
+    for inp in POLLED_INPUTS:
+        s = c.filter(pl.col("input") == inp).sort("_u")
+        if s.height < 2:
+            continue
+        u, v = s["_u"].to_numpy(), s["value"].to_numpy()
+        spacing = float(np.median(np.diff(u)))
+        if not spacing > POLL_MIN_SPACING_S:
+            continue
+        max_gap = min(2.5 * spacing, POLL_MAX_GAP_S)
+        secs = np.arange(np.ceil(u[0]), np.floor(u[-1]) + 1).astype(np.int64)
+        have = set(agg.filter(pl.col("input") == inp)["sec"].to_list())
+        j = np.searchsorted(u, secs, side="right")
+        ok = (j > 0) & (j < len(u))
+        ok[ok] &= (u[j[ok]] - u[j[ok] - 1]) <= max_gap
+        ok &= ~np.isin(secs, list(have))
+        if not ok.any():
+            continue
+        rows.append(pl.DataFrame({"sec": secs[ok], "input": inp, "mean": np.interp(secs[ok], u, v)}))
+        counts[inp] = int(ok.sum())
+    if not rows:
+        return agg.clear().select("sec", "input", "mean"), counts
+    return pl.concat(rows), counts
+
+
 def can_to_1hz(can: pl.DataFrame, offset_s: float, drift: float, vehicle, radius_m: float | None) -> pl.DataFrame:
     """Map logger time to UTC (``t_utc = offset_s + t_log / drift``, :mod:`mobility.clock`) and
-    average each input over [t − 0.5 s, t + 0.5 s) (Appendix B)."""
+    average each input over [t − 0.5 s, t + 0.5 s) (Appendix B). Polled inputs (OBD-II) are filled
+    between polls (``_fill_polled``); ``can_filled`` names the inputs filled in a second."""
     c = can.with_columns(
-        (pl.lit(offset_s) + pl.col("t_log_s") / drift + 0.5).floor().cast(pl.Int64).alias("sec"))
+        (pl.lit(offset_s) + pl.col("t_log_s") / drift + 0.5).floor().cast(pl.Int64).alias("sec"),
+        (pl.lit(offset_s) + pl.col("t_log_s") / drift).alias("_u"))
     agg = c.group_by(["sec", "input"]).agg(
         pl.col("value").mean().alias("mean"), pl.col("value").min().alias("min"),
         pl.col("value").max().alias("max"), pl.col("value").median().alias("median"))
+    filled, _counts = _fill_polled(agg, c)
+    if filled.height:
+        agg = pl.concat([agg.with_columns(pl.lit(False).alias("filled")),
+                         filled.with_columns(pl.col("mean").alias("min"), pl.col("mean").alias("max"),
+                                             pl.col("mean").alias("median"), pl.lit(True).alias("filled"))
+                         .select(agg.columns + ["filled"])], how="vertical_relaxed")
     secs = agg.select("sec").unique().sort("sec")
 
     def col(inp, stat="mean"):
         return agg.filter(pl.col("input") == inp).select("sec", pl.col(stat).alias(inp))
 
     out = secs
-    for inp in ("engine_speed_rpm", "engine_torque_nm", "vehicle_speed_mps", "drawbar_n"):
+    for inp in ("engine_speed_rpm", "engine_torque_nm", "engine_torque_pct", "vehicle_speed_mps", "drawbar_n"):
         out = out.join(col(inp), on="sec", how="left")
+    if filled.height:
+        fl = (agg.filter(pl.col("filled")).group_by("sec")
+              .agg(pl.col("input").sort().str.join(",").alias("can_filled")))
+        out = out.join(fl, on="sec", how="left")
+    else:
+        out = out.with_columns(pl.lit(None, dtype=pl.String).alias("can_filled"))
     wm = col("wheel_speed_mps").rename({"wheel_speed_mps": "_wmps"})
     wr = col("wheel_speed_rpm").rename({"wheel_speed_rpm": "_wrpm"})
     out = out.join(wm, on="sec", how="left").join(wr, on="sec", how="left")
@@ -439,13 +500,13 @@ def valid_epochs(fixes: pl.DataFrame) -> pl.DataFrame:
             f = f.with_columns(pl.lit(None, dtype=t).alias(c))
     f = f.with_columns(
         (pl.col("utc").cast(pl.Datetime("us")).dt.epoch("us") / 1e6).alias("_t"),
-        (fix_expr(f) & pl.col("lat_deg").is_not_null()
-         & pl.col("lon_deg").is_not_null() & pl.col("lat_deg").is_not_nan()
-         & pl.col("lon_deg").is_not_nan() & pl.col("utc").is_not_null()).alias("_valid"),
+        _fixes.fix_kind_expr(f).alias("_kind"),
+    ).with_columns(
+        ((pl.col("_kind") == "fix") & pl.col("utc").is_not_null()).alias("_valid"),
     ).filter(pl.col("utc").is_not_null())
     if f.filter(pl.col("_valid")).height == 0:
-        raise InputError(src_name, f"no valid GPS fix among {fixes.height} epochs "
-                                   "(all have GGA fix_quality 0, RMC status V, or no position)")
+        files = sorted(set(f["source_file"].drop_nulls().to_list())) if f.height else []
+        raise InputError(", ".join(files) or src_name, _fixes.no_fix_sentence(fixes))
     return f
 
 
@@ -580,8 +641,86 @@ def track(g: SecondGrid, kin: Kinematics, speed_gps_mps: np.ndarray, epsg: int) 
     return Track(mov, grade, heading, radius_m)
 
 
-def quality_flags(g: SecondGrid, accel_mps2: np.ndarray, cfg: MissionConfig) -> pl.Series:
-    """``gps_flag`` per second (module docstring, step 5): the comma-separated reasons, null where none."""
+@dataclass(frozen=True)
+class RoadGrade:
+    """The grade step's result (:func:`road_grade`): grade (dh/dx), dh/dt used for P_grade, the
+    height segment of each row, the seconds whose grade or dh/dt is implausible, and counts."""
+
+    grade: np.ndarray
+    dhdt_mps: np.ndarray
+    height_segment: np.ndarray
+    implausible: np.ndarray
+    flag_label: str
+    info: dict
+    grade_sd: np.ndarray | None = None  # standard error of the grade fit (motion)
+    dhdt_sd_mps: np.ndarray | None = None  # σ of V·grade from the speed's σ and the grade's (motion)
+
+
+def road_grade(g: SecondGrid, kin: Kinematics, trk: Track, speed_gps_mps: np.ndarray,
+               cfg: MissionConfig, smooth=None) -> RoadGrade:
+    """Grade and dh/dt of the road travelled (:mod:`mobility.grade`), after the kinematics whatever
+    they are. Height segments split at gaps, at the first fix after an epoch without a usable fix,
+    at altitude steps and after long stops. ``grade_method = "motion"`` (default): grade = the
+    least-squares dh/dx over ``grade_window_m`` of moving distance, dh/dt = V·grade (0 at rest);
+    flagged where |grade| > ``max_grade``. ``"thesis"``: dh/dt = Eq. 11 of the ``elevation_filter_s``
+    running mean (within height segments), grade = dh/dt / V as before; flagged where
+    |dh/dt| > max_grade·V + ``mobility.grade.DHDT_NOISE_MPS``; with the smoother (``smooth``, issue
+    16) the thesis formulation keeps the smoother's dh/dt and grade. Under "motion" with the
+    smoother, σ of the grade (the fit's standard error) and of V·grade (with the speed's σ) too."""
+    H = g.arr("_h")
+    moving = trk.moving == 1.0
+    known = np.isfinite(trk.moving)
+    # the road's geometry is on the GPS time base: distance and moving from the unshifted speed
+    mov_gps = moving_hysteresis(speed_gps_mps) == 1.0
+    no_fix_epoch = g.has_epoch & ~g.has_fix
+    hseg, why = _grade.height_segments(g.t_s, g.seg, g.has_fix, no_fix_epoch, H, mov_gps)
+    n = len(g.t_s)
+    v = kin.speed_mps
+    if not np.isfinite(H).any():  # no altitude in the log: flat ground (kinematics says dh/dt = 0)
+        grade = np.where(moving, 0.0, np.nan)
+        return RoadGrade(grade, kin.dhdt_mps, hseg, np.zeros(n, bool), "",
+                         {"height_segments": why, "grade_method": cfg.grade_method})
+    grade_se = dhdt_sd = None
+    if cfg.grade_method == "thesis" and smooth is not None:
+        dhdt, grade = kin.dhdt_mps, trk.grade
+        vv = np.nan_to_num(np.abs(v), nan=0.0)
+        with np.errstate(invalid="ignore"):
+            bad = np.abs(dhdt) > cfg.max_grade * vv + _grade.DHDT_NOISE_MPS
+        label = f"dhdt>{cfg.max_grade:g}V"
+    elif cfg.grade_method == "thesis":
+        h_f = running_mean(g.t_s, np.where(hseg >= 0, H, np.nan), hseg, cfg.elevation_filter_s)
+        dhdt = central_difference(g.t_s, h_f, hseg)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            grade = np.where(moving & (speed_gps_mps >= V_ON_MPS), dhdt / speed_gps_mps, np.nan)
+        vv = np.nan_to_num(np.abs(v), nan=0.0)
+        with np.errstate(invalid="ignore"):
+            bad = np.abs(dhdt) > cfg.max_grade * vv + _grade.DHDT_NOISE_MPS
+        label = f"dhdt>{cfg.max_grade:g}V"
+    else:
+        x = _grade.along_track_distance_m(g.t_s, speed_gps_mps, mov_gps, g.seg)
+        use = mov_gps & np.isfinite(H)
+        grade, grade_se = _grade.grade_over_distance(x, H, hseg, use, cfg.grade_window_m, return_se=True)
+        dhdt = np.where(moving, v * grade, np.where(g.has_fix & known & ~moving, 0.0, np.nan))
+        grade = np.where(moving | mov_gps, grade, np.nan)
+        if smooth is not None:
+            sv = np.asarray(smooth.speed_sd_mps, float)
+            dhdt_sd = np.where(moving, np.hypot(grade * sv, v * grade_se),
+                               np.where(np.isfinite(dhdt), 0.0, np.nan))
+            grade_se = np.where(np.isfinite(grade), grade_se, np.nan)
+        with np.errstate(invalid="ignore"):
+            bad = np.abs(grade) > cfg.max_grade
+        label = f"grade>{cfg.max_grade:g}"
+    info = {"height_segments": why, "grade_method": cfg.grade_method,
+            "n_grade_implausible": int(bad.sum()),
+            "n_moving_without_grade": int((moving & ~np.isfinite(grade)).sum())}
+    return RoadGrade(grade, dhdt, hseg, bad, label, info, grade_se if smooth is not None else None, dhdt_sd)
+
+
+def quality_flags(g: SecondGrid, accel_mps2: np.ndarray, cfg: MissionConfig,
+                  extra: list[tuple[np.ndarray, str]] = ()) -> pl.Series:
+    """``gps_flag`` per second (module docstring, step 5): the comma-separated reasons, null where
+    none. Seconds whose epochs have no usable fix say why: ``no_fix``, ``dead_reckoning``,
+    ``manual`` or ``simulator`` (:mod:`mobility.fixes`); ``extra``: further (mask, label) reasons."""
     n = len(g.t_s)
     amax = cfg.vehicle.max_accel_mps2
     big = np.abs(accel_mps2) > amax
@@ -589,13 +728,17 @@ def quality_flags(g: SecondGrid, accel_mps2: np.ndarray, cfg: MissionConfig) -> 
     spike = np.zeros(n, dtype=bool)
     okn = (pp >= 0) & (qq >= 0)
     spike[okn] = big[pp[okn]] & big[qq[okn]] & (accel_mps2[pp[okn]] * accel_mps2[qq[okn]] < 0)
+    nofix = g.has_epoch & ~g.has_fix
+    kind = (g.table["epoch_kind"].fill_null("no_fix").to_numpy() if "epoch_kind" in g.table.columns
+            else np.full(n, "no_fix", dtype=object))
     reasons = [
         (~g.has_epoch, "no_epoch"),
-        (g.has_epoch & ~g.has_fix, "no_fix"),
+        *((nofix & (kind == k), k) for k in ("no_fix", "dead_reckoning", "manual", "simulator")),
         (g.arr("hdop") > cfg.hdop_max, f"hdop>{cfg.hdop_max:g}"),
         (g.arr("num_sats") < cfg.min_sats, f"sats<{cfg.min_sats}"),
         (big, f"|a|>{amax:g}"),
         (spike, "speed_spike"),
+        *extra,
     ]
     parts = [pl.when(pl.Series(m)).then(pl.lit(lbl)).otherwise(None) for m, lbl in reasons]
     fl = pl.DataFrame({"_": np.zeros(n)}).select(pl.concat_str(parts, separator=",", ignore_nulls=True)
@@ -634,7 +777,8 @@ def can_timing(can_inputs: pl.DataFrame | None, gnss_pairs: pl.DataFrame | None,
     return can, timing, radius
 
 
-CAN_COLUMNS = {"engine_speed_rpm": pl.Float64, "engine_torque_nm": pl.Float64,
+CAN_COLUMNS = {"engine_speed_rpm": pl.Float64, "engine_torque_nm": pl.Float64, "engine_torque_pct": pl.Float64,
+               "can_filled": pl.String,
                "wheel_speed_mps": pl.Float64, "gear": pl.Int16, "clutch_engaged": pl.Boolean,
                "brake_on": pl.Boolean, "vehicle_speed_can_mps": pl.Float64, "gear_source": pl.String}
 
@@ -733,6 +877,40 @@ def kin_columns(kin, n: int) -> list[pl.Series]:
 
 # --------------------------------------------------------------------------- main
 
+CAN_GNSS_DEFAULT_LAG_S = 0.0
+"""GPS lag of a receiver whose solution comes over CAN when it cannot be estimated: its epochs carry
+their own GNSS time (not the arrival time of an NMEA sentence, the thesis' 2 s)."""
+
+
+def is_can_gnss(fixes: pl.DataFrame) -> bool:
+    """True for ``gps_fixes`` built from GNSS on the CAN bus (``mobility.can.gnss``): they carry the
+    logger time of each epoch (``t_log_s``) and the receiver's id."""
+    return fixes is not None and {"t_log_s", "receiver"} <= set(fixes.columns)
+
+
+def frames_warnings(info: dict, alignment: Alignment, cfg: MissionConfig) -> list[str]:
+    """The frames stage's warnings, one sentence each: receivers dropped, CAN not aligned, a logger
+    clock hours off, a GPS lag that fell back to its default, implausible grades."""
+    w = []
+    if info.get("receivers_dropped"):
+        w.append(f"GPS log(s) {info['receivers_dropped']} overlap {info['receiver_source_files']} in time "
+                 "and were not used (one receiver per second)")
+    if alignment.can_note:
+        w.append(alignment.can_note + "; the CAN data are not used (no measured power)")
+    off_h = (alignment.clock_details or {}).get("clock_off_prior_h")
+    if off_h is not None and alignment.can_aligned:
+        w.append(f"the CAN logger's clock is {off_h:+.2f} h off its own start time / stamps (a logger set to "
+                 f"local time, or never set): aligned by speed correlation, offset "
+                 f"{alignment.can_clock_offset_s:.2f} s")
+    if alignment.gps_lag_method in ("default", "default-can-gnss") and cfg.gps_lag_source == "auto" \
+            or alignment.gps_lag_method == "default-can-gnss":
+        w.append(f"GPS lag {alignment.gps_lag_s:g} s by default: {alignment.gps_lag_note}")
+    n = info.get("n_grade_implausible") or 0
+    if n:
+        w.append(f"{n} seconds with a grade steeper than max_grade = {cfg.max_grade:g} (or dh/dt beyond it) "
+                 "are flagged and not counted")
+    return w
+
 @dataclass(frozen=True)
 class AlignedFrames:
     """What :func:`build_frames` returns. ``frames``: the ``frames_1hz`` table; ``alignment``: the
@@ -754,9 +932,17 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
     g = second_grid(reduce_to_1hz(f), cfg.gap_split_s)
     speeds, speed_source = gps_speeds(g)
     can, timing, radius = can_timing(can_inputs, gnss_pairs, can_start_utc, cfg.vehicle)
-    alignment = align(speeds, timing, gps_lag_s=cfg.gps_lag_s, gps_lag_source=cfg.gps_lag_source,
+    from_can = is_can_gnss(fixes)
+    lag_s, lag_source = cfg.gps_lag_s, cfg.gps_lag_source
+    if from_can and lag_source == "default":  # not the thesis' 2 s: estimate it, else 0
+        lag_s, lag_source = CAN_GNSS_DEFAULT_LAG_S, "auto"
+    alignment = align(speeds, timing, gps_lag_s=lag_s, gps_lag_source=lag_source,
                       clock_offset_s=_cfg_num(cfg, "clock_offset_s") if timing else None,
                       clock_drift=_cfg_num(cfg, "clock_drift") if timing else None)
+    if from_can and cfg.gps_lag_source == "default" and alignment.gps_lag_method == "default":
+        alignment = replace(alignment, gps_lag_method="default-can-gnss", gps_lag_note=(
+            "GNSS from the CAN bus: its lag could not be estimated (" + str(alignment.gps_lag_note or "")
+            + "); 0 s used, not the thesis' 2 s of an NMEA receiver"))
     H = g.arr("_h")
     kin = thesis = kinematics(g.t_s, g.arr("x_m"), g.arr("y_m"), H, speeds.speed_mps, g.seg, g.has_fix,
                               lag_s=alignment.gps_lag_s, elevation_filter_s=cfg.elevation_filter_s)
@@ -772,12 +958,20 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
     trk = track(g, kin, speeds.speed_mps, epsg)
     if smooth is not None:  # the road grade θ itself, on the same seconds as the thesis' dh/dt / v
         trk = replace(trk, grade=np.where(np.isfinite(trk.grade), smooth.grade, np.nan))
-    gps_flag = quality_flags(g, thesis.accel_mps2, cfg)  # flags judge the raw data: Eq. 11 accelerations
+    # the road's grade and the dh/dt of P_grade (mobility.grade), after the kinematics whatever they are
+    rg = road_grade(g, kin, trk, speeds.speed_mps, cfg, smooth=smooth)
+    kin = Kinematics(kin.speed_mps, kin.accel_mps2, kin.alt_filtered_m, rg.dhdt_mps)
+    trk = Track(trk.moving, rg.grade, trk.heading_deg, trk.turn_radius_m)
+    # flags judge the raw data: Eq. 11 accelerations
+    gps_flag = quality_flags(g, thesis.accel_mps2, cfg, [(rg.implausible, rg.flag_label)] if rg.flag_label else [])
     can1 = None
     if can is not None and alignment.can_aligned:
         can1 = can_to_1hz(can, alignment.can_clock_offset_s, alignment.can_clock_drift, cfg.vehicle, radius)
     frames = assemble(g, epsg, speeds, speed_source, kin, trk, gps_flag, can1)
     frames = frames.with_columns(kin_columns(smooth, frames.height))
+    if smooth is not None and rg.dhdt_sd_mps is not None:  # the σ of the motion grade's dh/dt and grade
+        frames = frames.with_columns(pl.Series("dhdt_sd_mps", rg.dhdt_sd_mps, dtype=pl.Float64).fill_nan(None),
+                                     pl.Series("grade_sd", rg.grade_sd, dtype=pl.Float64).fill_nan(None))
     if not np.isfinite(H).any():
         height = "none: the log has no altitude; dh/dt and grade taken as 0 (flat ground)"
     else:
@@ -794,5 +988,9 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
         "n_gps_flagged": int(frames["gps_ok"].not_().sum()),
         "n_speed_from_positions": int((speed_source == "positions").sum()),
         "n_can_seconds": 0 if can1 is None else int(frames["wheel_speed_mps"].is_not_null().sum()),
+        "fix_kinds": _fixes.fix_kinds(fixes),
+        "gps_source": "can" if from_can else "nmea",
+        **rg.info,
     }
+    info["warnings"] = frames_warnings(info, alignment, cfg)
     return AlignedFrames(frames, alignment, plain(info))

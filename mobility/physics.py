@@ -72,6 +72,15 @@ def p_grade_kw(mass_kg, dhdt_mps):
     return (mass_kg * G_MPS2 / 1000.0) * np.asarray(dhdt_mps, float)
 
 
+def at_rest_zero(p_kw, moving, moving_known):
+    """A vehicle at rest does no work: 0 kW where it is known not to be moving (``moving`` False),
+    the term unchanged where it moves, NaN where its motion is unknown and the term is too. Applied
+    to P_grade under ``grade_method = "motion"`` (``mobility.grade``): whatever the altitude does
+    while parked, dh/dt of a standing vehicle is 0."""
+    p = np.asarray(p_kw, float)
+    return np.where(moving_known & ~moving, 0.0, p)
+
+
 def p_grade_slope_kw(mass_kg, grade, speed_mps):
     """Grade power from the slope, P_grade = m·g·sin(atan(grade))·V / 1000, kW (FASTSim 2.1.5
     ``SimDrive.set_power_calcs``, with V the step-average speed); grade dimensionless, V m/s."""
@@ -299,6 +308,8 @@ def _road_load_terms(frames: pl.DataFrame, cfg: MissionConfig, r_kn: np.ndarray,
     else:  # thesis: every term at second t
         v_term = v
         p_grade = p_grade_kw(m, _f64(frames, "dhdt_mps"))
+        if getattr(cfg, "grade_method", "motion") == "motion":
+            p_grade = at_rest_zero(p_grade, *_bool3(frames, "moving"))
         p_inertia = p_inertia_kw(m, gamma, _f64(frames, "accel_mps2"), v)
     return {
         "p_mr_kw": p_mr_kw(r_kn, v_term),
@@ -340,13 +351,25 @@ def _measured_power(frames: pl.DataFrame, veh: Vehicle, gear: np.ndarray | None)
     if clutch_assumed or brake_assumed:
         reason_code = np.where(reason_code == 0, 6 if clutch_assumed and not brake_assumed else
                                7 if brake_assumed and not clutch_assumed else 8, reason_code).astype(np.uint8)
+    # CAN there, torque only in % and no reference torque anywhere (bus, [can], vehicle catalog)
+    no_ref = ~can_ok & np.isfinite(_f64(frames, "engine_torque_pct")) & ~np.isfinite(_f64(frames, "engine_torque_nm"))
+    reason_code = np.where(no_ref, 9, reason_code).astype(np.uint8)
+    # engine speed or torque filled between two OBD-II polls (mobility.frames._fill_polled)
+    if "can_filled" in frames.columns:
+        filled = frames.get_column("can_filled").str.contains("engine_").fill_null(False).to_numpy()
+        interp = {0: 10, 6: 11, 7: 12, 8: 13}
+        for a, b in interp.items():
+            reason_code = np.where(ok & filled & (reason_code == a), b, reason_code).astype(np.uint8)
     return p_eng, p_acc, p_dw, reason_code
 
 
 SOIL_LABELS = ["fine", "coarse"]
 MEAS_REASONS = [None, "no-can", "clutch-unknown", "clutch-disengaged", "brake-unknown", "brake-on",
                 "clutch-not-logged-assumed-engaged", "brake-not-logged-assumed-off",
-                "clutch-and-brake-not-logged-assumed"]
+                "clutch-and-brake-not-logged-assumed", "no-reference-torque",
+                "interpolated-between-polls", "clutch-not-logged-assumed-engaged;interpolated-between-polls",
+                "brake-not-logged-assumed-off;interpolated-between-polls",
+                "clutch-and-brake-not-logged-assumed;interpolated-between-polls"]
 MR_FLAG_LABELS = [
     ";".join(FLAG_NAMES[b] for b in (FLAG_COARSE, FLAG_STEER, FLAG_NC) if code & b) or None
     for code in range(8)

@@ -75,33 +75,60 @@ def _relative_sources(df: pl.DataFrame, base: Path) -> pl.DataFrame:
     return df.with_columns(pl.col("source_file").str.strip_prefix(base_s))
 
 
-def stage_gps(mission: Mission, cfg: MissionConfig) -> GpsStage:
-    from mobility.nmea import read_nmea
+def stage_gps(mission: Mission, cfg: MissionConfig, *, require_fix: bool = True) -> GpsStage:
+    """``gps_fixes`` from the mission's NMEA logs or, without any, from the GNSS on its CAN bus
+    (``mobility.can.gnss.read_gnss``: CANedge layouts or the ``[gps]`` table). ``stats["warnings"]``:
+    the readers' warnings. With ``require_fix`` a log without any fix usable for power is an
+    ``InputError`` saying so in one sentence (``mobility.fixes.no_fix_sentence``)."""
+    from mobility.fixes import fix_kinds, no_fix_sentence
 
     paths = mission.files_of("nmea")
-    if not paths:
-        kinds = ", ".join(f"{f.path} ({f.kind})" for f in mission.files) or "none"
-        raise InputError(mission.path, f"no NMEA 0183 log found among the mission's files: {kinds}")
-    res = read_nmea(paths, date=cfg.date, allow_no_checksum=cfg.allow_no_checksum)
-    fixes = _relative_sources(res.fixes, mission.path)
-    rejects = _relative_sources(res.rejects, mission.path)
-    return GpsStage(fixes, rejects, res.stats)
+    if paths:
+        from mobility.nmea import read_nmea
+
+        res = read_nmea(paths, date=cfg.date, allow_no_checksum=cfg.allow_no_checksum)
+        fixes = _relative_sources(res.fixes, mission.path)
+        rejects = _relative_sources(res.rejects, mission.path)
+        stats = {**res.stats, "gps_source": "nmea"}
+        stats["warnings"] = [_relative_text(w, mission.path) for w in res.stats.get("warnings", [])]
+    else:
+        can_paths = mission.files_of("can:")
+        gnss = None
+        if can_paths:
+            from mobility.can.gnss import read_gnss
+
+            gnss = read_gnss(can_paths, mission_dbcs(mission, cfg), cfg.gps, base_dir=mission.path,
+                             date=cfg.date)
+        if gnss is None:
+            kinds = ", ".join(f"{f.path} ({f.kind})" for f in mission.files) or "none"
+            raise InputError(mission.path, "no NMEA 0183 log and no GNSS on the CAN bus (no CANedge GNSS "
+                                           f"messages, no [gps] table) among the mission's files: {kinds}")
+        fixes, rejects = gnss.fixes, schemas.empty(schemas.REJECTS)
+        stats = {**gnss.stats, "gps_source": "can", "warnings": list(gnss.warnings)}
+    stats["fix_kinds"] = fix_kinds(fixes)
+    if require_fix and stats["fix_kinds"]["fix"] == 0:
+        files = sorted(set(fixes["source_file"].drop_nulls().to_list())) if fixes.height else []
+        raise InputError(", ".join(files) or mission.path, no_fix_sentence(fixes))
+    for kind, what in (("simulator", "in simulator mode"), ("manual", "of manual input"),
+                       ("dead_reckoning", "of dead reckoning")):
+        if stats["fix_kinds"][kind]:
+            stats["warnings"].append(f"{stats['fix_kinds'][kind]} GPS epochs {what} are not used as fixes")
+    return GpsStage(fixes, rejects, stats)
 
 
-def stage_can(mission: Mission, cfg: MissionConfig, write_signals=None) -> CanStage:
-    """CAN logs + DBCs -> ``can_signals``, the model inputs and GNSS time pairs, rejects, decoded
-    chunk by chunk (``mobility.can.logs``). ``write_signals``: called once with the iterable of
-    ``can_signals`` chunks, which it must consume (a lake or Parquet writer); the stage then holds
-    no more than a chunk of them (``CanStage.signals`` is empty). Without it they are collected."""
-    paths = mission.files_of("can:")
-    empty = CanStage(schemas.empty(schemas.CAN_SIGNALS), schemas.empty(schemas.REJECTS), None, None,
-                     {"n_frames": 0, "files": 0})
-    if not paths:
-        if write_signals is not None:
-            write_signals(iter(()))  # an empty table: a re-run without CAN clears old rows
-        return empty
-    from mobility.can import decode_logs, gnss_time_pairs, load_dbcs, model_inputs
-    from mobility.can.mapping import wanted
+def gps_meta_row(gps: GpsStage) -> pl.DataFrame:
+    """The ``gps_meta`` row of a GPS stage: where the fixes came from and the readers' warnings."""
+    return pl.DataFrame({"gps_source": pl.Series([gps.stats.get("gps_source")], dtype=pl.String),
+                         "warnings": pl.Series([list(gps.stats.get("warnings", []))], dtype=pl.List(pl.String))})
+
+
+def _relative_text(text: str, base: Path) -> str:
+    return str(text).replace(str(base).rstrip("/") + "/", "")
+
+
+def mission_dbcs(mission: Mission, cfg: MissionConfig) -> list:
+    """The mission's CAN databases: ``[can] dbc`` (files of the mission folder) or every DBC there."""
+    from mobility.can import load_dbcs
 
     dbc_names = cfg.can.get("dbc")
     if dbc_names:
@@ -118,11 +145,51 @@ def stage_can(mission: Mission, cfg: MissionConfig, write_signals=None) -> CanSt
             dbc_paths.append(mission.path / rel)
     else:
         dbc_paths = mission.files_of("dbc")
-    dbcs = load_dbcs(dbc_paths) if dbc_paths else []
-    res = decode_logs(paths, dbcs, base_dir=mission.path, keep=wanted(cfg.can), write_signals=write_signals)
-    inputs = model_inputs(res.index, cfg.can, dbcs)
+    return load_dbcs(dbc_paths) if dbc_paths else []
+
+
+def stage_can(mission: Mission, cfg: MissionConfig, write_signals=None) -> CanStage:
+    """CAN logs + DBCs -> ``can_signals``, the model inputs and GNSS time pairs, rejects, decoded
+    chunk by chunk (``mobility.can.logs``). ``write_signals``: called once with the iterable of
+    ``can_signals`` chunks, which it must consume (a lake or Parquet writer); the stage then holds
+    no more than a chunk of them (``CanStage.signals`` is empty). Without it they are collected.
+    ``stats["warnings"]``: the CAN stage's warnings (a % torque without a reference torque)."""
+    paths = mission.files_of("can:")
+    empty = CanStage(schemas.empty(schemas.CAN_SIGNALS), schemas.empty(schemas.REJECTS), None, None,
+                     {"n_frames": 0, "files": 0, "warnings": []})
+    if not paths:
+        if write_signals is not None:
+            write_signals(iter(()))  # an empty table: a re-run without CAN clears old rows
+        return empty
+    from mobility.can import decode_logs, gnss_time_pairs, model_inputs
+    from mobility.can.mapping import wanted
+
+    dbcs = mission_dbcs(mission, cfg)
+    collect = None
+    if cfg.gps:  # a GNSS time mapped by [gps] is the CAN clock reference too
+        collect = {str(v).split(".", 1)[0] for v in cfg.gps.values() if isinstance(v, str) and "." in v}
+    res = decode_logs(paths, dbcs, base_dir=mission.path, keep=wanted(cfg.can), write_signals=write_signals,
+                      collect=collect)
+    inputs = model_inputs(res.index, cfg.can, dbcs,
+                          vehicle_reference_torque_nm=cfg.vehicle.engine.reference_torque_nm)
     pairs = gnss_time_pairs(res.index)
-    return CanStage(res.signals, res.rejects, inputs, pairs, res.stats, res.start_utc)
+    stats = dict(res.stats)
+    warnings = []
+    if cfg.gps and res.gnss_signals is not None and res.gnss_signals.height:
+        from mobility.can.gnss import fixes_from_signals, gnss_map_for
+
+        gmap = gnss_map_for(res.gnss_signals, dbcs, cfg.gps)
+        if gmap is not None and gmap.time is not None:
+            g = fixes_from_signals(res.gnss_signals, gmap, date=cfg.date, logger_start_utc=res.start_utc)
+            pairs = g.fixes.select("t_log_s", (pl.col("utc").dt.epoch("us") / 1e6).alias("gnss_utc_s"))
+    if inputs is not None and inputs.height:
+        have = set(inputs["input"].unique().to_list())
+        if "engine_torque_pct" in have and "engine_torque_nm" not in have:
+            warnings.append("engine torque is logged in % without a reference torque (no J1939 EC1 / OBD-II "
+                            "PID 0x63 on the bus, no [can] reference_torque_nm, no engine.reference_torque_nm "
+                            "in the vehicle): no measured power (meas_reason = no-reference-torque)")
+    stats["warnings"] = warnings
+    return CanStage(res.signals, res.rejects, inputs, pairs, stats, res.start_utc)
 
 
 def stage_frames(gps: GpsStage, cfg: MissionConfig, can: CanStage | None):
@@ -206,9 +273,20 @@ def info_from_table(df: pl.DataFrame) -> dict:
 FILES_DTYPE = schemas.FILES_DTYPE
 
 
+def mission_warnings(gps_stats: dict | None, can_stats: dict | None, info: dict | None) -> list[str]:
+    """Every warning of a mission's stages, in order (GPS readers, CAN, frames), each once."""
+    out: list[str] = []
+    for d in (gps_stats, can_stats, info):
+        for w in (d or {}).get("warnings", []) or []:
+            if w not in out:
+                out.append(str(w))
+    return out
+
+
 def missions_row(mission: Mission, cfg: MissionConfig | None, *, fixes: pl.DataFrame | None = None,
                  can_frames: int = 0, rejects: int = 0, status: str = "ok",
-                 error: str | None = None) -> pl.DataFrame:
+                 error: str | None = None, warnings: list[str] | None = None,
+                 gps_epochs: int | None = None) -> pl.DataFrame:
     """One row of the ``missions`` table (CONTRACT §4)."""
     start = end = None
     if fixes is not None and fixes.height:
@@ -221,20 +299,21 @@ def missions_row(mission: Mission, cfg: MissionConfig | None, *, fixes: pl.DataF
         "start_utc": pl.Series([start], dtype=schemas.UTC),
         "end_utc": pl.Series([end], dtype=schemas.UTC),
         "files": pl.Series([files], dtype=FILES_DTYPE),
-        "gps_epochs": [int(fixes.height) if fixes is not None else 0],
+        "gps_epochs": [int(gps_epochs) if gps_epochs is not None else int(fixes.height) if fixes is not None else 0],
         "can_frames": [int(can_frames)],
         "rejects": [int(rejects)],
         "status": [status],
         "error": pl.Series([error], dtype=pl.String),
         "fingerprint": [mission.fingerprint],
+        "warnings": pl.Series([list(warnings or [])], dtype=pl.List(pl.String)),
     })
 
 
 def run_mission(path: str | Path, vehicle_id: str | None = None,
                 mission_id: str | None = None) -> dict[str, Any]:
     """Every table of one mission, computed in memory (nothing written). Keys: the table names of
-    CONTRACT §4 plus ``can_inputs``, ``mission_info``, ``alignment`` (:class:`mobility.clock.Alignment`)
-    and ``info`` (every fact of the frames stage, a plain dict)."""
+    CONTRACT §4 plus ``can_inputs``, ``mission_info``, ``alignment`` (:class:`mobility.clock.Alignment`),
+    ``info`` (every fact of the frames stage, a plain dict) and ``warnings`` (every stage's)."""
     mission, cfg = register(path, vehicle_id, mission_id)
     gps = stage_gps(mission, cfg)
     can = stage_can(mission, cfg)
@@ -256,6 +335,7 @@ def run_mission(path: str | Path, vehicle_id: str | None = None,
         "config": cfg,
         "mission": mission,
     }
+    out["warnings"] = mission_warnings(gps.stats, can.stats, fr.info)
     out["missions"] = missions_row(mission, cfg, fixes=gps.fixes, can_frames=can.n_frames,
-                                   rejects=rejects.height)
+                                   rejects=rejects.height, warnings=out["warnings"])
     return out

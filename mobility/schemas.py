@@ -133,14 +133,22 @@ SPECS_LIST: list[Table] = [
             C("error", STR, "", "one sentence naming the file and what was wrong; null when ok"),
             C("fingerprint", STR, "", "digest of every file's path, size and SHA-256: changes iff "
                                       "the mission's input does (unchanged missions are skipped)"),
+            X("warnings", pl.List(STR), "", "every warning of the mission's stages, one sentence each "
+                                            "(GPS week rollover, time going backwards, status-V dates, "
+                                            "simulator / dead-reckoning epochs, receivers dropped, a CAN "
+                                            "log not aligned or its clock hours off, a GPS lag by default, "
+                                            "no reference torque, implausible grades); `mobility ingest` "
+                                            "prints them"),
         ),
         asset="missions",
     ),
     Table(
         "gps_fixes",
-        "every receiver epoch of the NMEA logs",
+        "every receiver epoch of the NMEA logs, or of the GNSS on the CAN bus",
         "Every receiver epoch of the mission's NMEA 0183 logs (GGA, GNS, RMC, GLL, VTG, GSA, ZDA of "
-        "any talker merged per epoch; `mobility.nmea`).",
+        "any talker merged per epoch; `mobility.nmea`), or - for a mission without an NMEA log - of "
+        "the GNSS messages on its CAN bus, one epoch per GNSS time message (CANedge layouts, or "
+        "mission.toml `[gps]`; `mobility.can.gnss`).",
         "receiver epoch",
         (
             C("utc", UTC, "UTC", "epoch time (date from RMC/ZDA, or mission.toml `date`)"),
@@ -152,24 +160,39 @@ SPECS_LIST: list[Table] = [
                                      "without a geoid separation)"),
             C("speed_mps", F64, "m/s", "speed over ground (RMC > VTG; knots · 1852/3600)"),
             C("course_deg", F64, "°", "course over ground, true"),
-            C("fix_quality", I16, "", "GGA fix quality (0 invalid, 1 GPS, 2 DGPS, 4/5 RTK, ...)"),
+            C("fix_quality", I16, "", "GGA fix quality: 0 invalid, 1 GPS, 2 DGPS, 3 PPS, 4 RTK fixed, 5 RTK "
+                                      "float, 6 dead reckoning, 7 manual input, 8 simulator (CAN GNSS: "
+                                      "u-blox fixType 2/3/4 → 1, 1 → 6, 0/5 → 0)"),
             C("num_sats", I16, "count", "satellites used"),
             C("hdop", F64, "", "horizontal dilution of precision (GGA > GNS > GSA)"),
             C("pdop", F64, "", "position dilution of precision (GSA)"),
             C("vdop", F64, "", "vertical dilution of precision (GSA)"),
             C("source_file", STR, "", _SOURCE_FILE),
-            C("line_no", I64, "", "line of the epoch's first sentence (from 1)"),
+            C("line_no", I64, "", "line of the epoch's first sentence (from 1); CAN GNSS: frame index "
+                                  "of the epoch's time message"),
             X("mode", pl.Int8, "", "fix mode as gpsd sets it: 1 no fix, 2 2-D, 3 3-D (null where "
                                    "no sentence said)"),
             X("rmc_status", STR, "", "RMC status: `A` valid, `V` void (null without RMC)"),
+            X("pos_mode", STR, "", "RMC/GNS mode indicator (NMEA 2.3+): `A` autonomous, `D` differential, "
+                                   "`F`/`R` RTK, `P` precise, `E` estimated (dead reckoning), `M` "
+                                   "manual, `S` simulator, `N` no fix; null where not sent"),
+            X("gnss_fix_type", I16, "", "CAN GNSS: the receiver's fix type as sent (CANedge / u-blox "
+                                        "fixType: 0 none, 1 dead reckoning only, 2 2-D, 3 3-D, 4 GNSS + "
+                                        "dead reckoning, 5 time only)"),
+            X("pos_accuracy_m", F64, "m", "CAN GNSS: horizontal position accuracy the receiver gives"),
+            X("alt_accuracy_m", F64, "m", "CAN GNSS: altitude accuracy"),
+            X("speed_accuracy_mps", F64, "m/s", "CAN GNSS: speed accuracy"),
+            X("t_log_s", F64, "s", "CAN GNSS: the logger's time of the epoch's time message"),
+            X("receiver", STR, "", "CAN GNSS: the receiver (`channel:id block`, or `bus` for `[gps]`)"),
             X("talker", STR, "", "talker of the epoch's position sentence (`GP`, `GN`, ...)"),
             X("sentence_mask", I16, "", "sentence types in the epoch, bits: GGA 1, RMC 2, GNS 4, "
                                         "GLL 8, VTG 16, GSA 32, ZDA 64"),
             X("last_line_no", I64, "", "line of the epoch's last sentence"),
         ),
         key=("source_file", "line_no"),
-        counts="A valid fix is GGA quality > 0, or RMC status A (`mobility.frames.fix_expr`); the "
-               "`has_valid_fix` check needs one.",
+        counts="A fix usable for power (`mobility.fixes`): GGA quality 1-5 (or, without GGA, a 2-D/3-D "
+               "mode), and not RMC status V, not mode indicator E/M/S/N; quality 6 (dead reckoning), 7 "
+               "(manual) and 8 (simulator) are not. A log without one fails with one sentence saying so.",
         asset="gps_fixes",
     ),
     Table(
@@ -179,6 +202,19 @@ SPECS_LIST: list[Table] = [
         "reason (lines used + rejects = lines of the logs).",
         "unused NMEA line",
         _REJECT_COLUMNS,
+        asset="gps_fixes",
+    ),
+    Table(
+        "gps_meta",
+        "where the fixes came from and the GPS readers' warnings",
+        "What the GPS stage found, in one row.",
+        "mission",
+        (
+            C("gps_source", STR, "", "`nmea` (NMEA 0183 logs) or `can` (GNSS on the CAN bus)"),
+            C("warnings", pl.List(STR), "", "the readers' warnings (week rollover, time backwards, "
+                                            "status-V dates, epochs not usable as fixes, an inferred "
+                                            "CAN GNSS layout)"),
+        ),
         asset="gps_fixes",
     ),
     Table(
@@ -208,9 +244,10 @@ SPECS_LIST: list[Table] = [
         "input sample",
         (
             C("t_log_s", F64, "s", "the logger's clock"),
-            C("input", STR, "", "`engine_speed_rpm`, `engine_torque_nm`, `wheel_speed_rpm`, "
-                                "`wheel_speed_mps`, `vehicle_speed_mps`, `clutch_engaged`, "
-                                "`brake_on`, `gear` or `drawbar_n`"),
+            C("input", STR, "", "`engine_speed_rpm`, `engine_torque_nm`, `engine_torque_pct` (a % "
+                                "torque as logged), `wheel_speed_rpm`, `wheel_speed_mps`, "
+                                "`vehicle_speed_mps`, `clutch_engaged`, `brake_on`, `gear` or "
+                                "`drawbar_n`"),
             C("value", F64, "", "the value in the unit the input's name gives (rpm, N·m, m/s, N); "
                                 "0/1 for clutch_engaged and brake_on; wheels averaged per timestamp"),
         ),
@@ -237,6 +274,8 @@ SPECS_LIST: list[Table] = [
             C("frames", I64, "count", "CAN frames read from all the logs"),
             C("start_utc", UTC, "UTC", "start time from the first log header that has one (MF4, "
                                        "BLF, TRC); null otherwise"),
+            X("warnings", pl.List(STR), "", "the CAN stage's warnings (e.g. torque in % without a "
+                                            "reference torque)"),
         ),
         asset="can_signals",
     ),
@@ -281,13 +320,14 @@ SPECS_LIST: list[Table] = [
                                        "the segment"),
             C("accel_mps2", F64, "m/s²", "the smoother's acceleration (Singer model); thesis: the "
                                          "central difference of speed_mps (Eq. 11)"),
-            C("dhdt_mps", F64, "m/s", "the vehicle's rate of climb θ·V (smoother: road grade θ times "
-                                      "speed, so the receiver's height drift and a parked vehicle "
-                                      "give none); thesis: central difference of the height after a "
-                                      "running mean over `elevation_filter_s` (5 s, Eq. 9); 0 for a "
-                                      "log without any height"),
-            C("grade", F64, "", "rise / run: the smoother's road grade θ (thesis: dh/dt ÷ the "
-                                "unshifted GPS speed), where moving and v ≥ 0.5 m/s; null elsewhere"),
+            C("dhdt_mps", F64, "m/s", "the vehicle's rate of climb used for P_grade (`mobility.grade`): "
+                                      "`grade_method = \"motion\"` (default) V·grade while moving, 0 at "
+                                      "rest; `\"thesis\"`: the smoother's θ·V, or (`kinematics = "
+                                      "\"thesis\"`) the central difference of the height after a running "
+                                      "mean over `elevation_filter_s` (5 s, Eq. 9) within height "
+                                      "segments; 0 for a log without any height"),
+            C("grade", F64, "", "rise / run of the road: the grade step's (`mobility.grade`; see "
+                                "`mission_info.grade_source`), where moving; null elsewhere"),
             C("heading_deg", F64, "°", "course, true north (receiver course, else the bearing of the "
                                        "displacement); null where not moving"),
             C("turn_radius_m", F64, "m", "radius of the circle through three track points ≥ max(10 m, "
@@ -313,7 +353,10 @@ SPECS_LIST: list[Table] = [
                                   "no derivative, filter or shift crosses one; null for no-fix "
                                   "seconds outside segments"),
             X("gps_flag", STR, "", "why the second is not gps_ok, comma separated: `no_epoch`, "
-                                   "`no_fix`, `hdop>X`, `sats<N`, `|a|>A`, `speed_spike`; null when ok"),
+                                   "`no_fix`, `dead_reckoning`, `manual`, `simulator` (its epochs are not "
+                                   "fixes for power), `hdop>X`, `sats<N`, `|a|>A`, `speed_spike`, "
+                                   "`grade>G` (steeper than mission.toml `max_grade`; thesis: `dhdt>GV`); "
+                                   "null when ok"),
             X("speed_source", STR, "", "`sog` (receiver speed over ground) or `positions` (central "
                                        "difference of positions, where SOG is missing)"),
             X("speed_gps_mps", F64, "m/s", "the GPS speed before the lag shift"),
@@ -326,6 +369,10 @@ SPECS_LIST: list[Table] = [
             X("dhdt_sd_mps", F64, "m/s", "standard deviation of dhdt_mps"),
             X("grade_sd", F64, "", "standard deviation of the road grade θ"),
             X("vehicle_speed_can_mps", F64, "m/s", "vehicle speed from CAN, mean over the second"),
+            X("engine_torque_pct", F64, "%", "engine torque as logged in % (before the reference torque)"),
+            X("can_filled", STR, "", "polled CAN inputs (OBD-II, sampled > 1.5 s apart) filled in this "
+                                     "second by linear interpolation between two polls ≤ min(2.5 × "
+                                     "spacing, 15 s) apart, comma separated; null where none"),
             X("gear_source", STR, "", "`can` (from the bus) or `ratio` (inferred); null without a gear"),
             X("drawbar_n", F64, "N", "drawbar load from the CAN signal of mission.toml "
                                      "`[can] drawbar_n` (only then)"),
@@ -349,7 +396,8 @@ SPECS_LIST: list[Table] = [
             X("gps_lag_s", F64, "s", "the GPS lag applied to the speed"),
             X("gps_lag_method", STR, "", "`config`, `default`, `auto` (against CAN speed) or "
                                          "`auto-positions` (speed over ground against the speed from "
-                                         "positions)"),
+                                         "positions), `default-can-gnss` (GNSS on the CAN bus, lag not "
+                                         "estimable: 0 s)"),
             X("gps_lag_note", STR, "", "why an automatic lag was not used, when it was not"),
             X("gps_lag_stderr_s", F64, "s", "standard error of an estimated lag"),
             X("gps_lag_confidence", F64, "", "confidence of an estimated lag (0–1)"),
@@ -388,6 +436,12 @@ SPECS_LIST: list[Table] = [
             X("kin_speed_evals", I64, "count", "likelihood evaluations of the speed fit"),
             X("kin_height_loglik", F64, "", "log-likelihood of the heights at the fit"),
             X("kin_height_evals", I64, "count", "likelihood evaluations of the height fit"),
+            X("gps_source", STR, "", "`nmea` or `can` (GNSS on the CAN bus)"),
+            X("grade_method", STR, "", "mission.toml `grade_method`: `motion` or `thesis`"),
+            X("n_grade_implausible", I64, "count", "seconds flagged for a grade (or dh/dt) beyond "
+                                                   "`max_grade`"),
+            X("n_moving_without_grade", I64, "count", "moving seconds whose height segment is too "
+                                                      "short (< 10 m of road) for a grade"),
             X("info_json", STR, "", "all of the above and the lists (receiver files kept and dropped, "
                                     "moving thresholds, clock details) as JSON"),
         ),
@@ -403,7 +457,7 @@ SPECS_LIST: list[Table] = [
             C("utc", UTC, "UTC", "the second (as frames_1hz)"),
             C("p_mr_kw", F64, "kW", "motion resistance (rolling, soil, steering; mission.toml "
                                     "`motion_resistance`)"),
-            C("p_grade_kw", F64, "kW", "grade: m·g·dh/dt"),
+            C("p_grade_kw", F64, "kW", "grade: m·g·dh/dt (motion: = m·g·V·grade, 0 at rest)"),
             C("p_inertia_kw", F64, "kW", "inertia: m·(1 + γ)·a·V"),
             C("p_drag_kw", F64, "kW", "aerodynamic drag: ρ/2·C_D·A_f·V³"),
             C("p_drawbar_kw", F64, "kW", "drawbar load: F·cos Θ·V"),
@@ -431,10 +485,13 @@ SPECS_LIST: list[Table] = [
             X("soil", STR, "", "`fine` or `coarse` (terrain polygon, else mission.toml `soil`)"),
             X("mr_flag", STR, "", "motion-resistance flags, `;`-separated: `coarse-brixius`, "
                                   "`steer-clamped`, `nc-clamped`; null when none"),
-            X("meas_reason", STR, "", "why p_drivewheel_kw is null (`no-can`, `clutch-unknown`, "
-                                      "`clutch-disengaged`, `brake-unknown`, `brake-on`) or which "
-                                      "assumption it rests on (`clutch-not-logged-assumed-engaged`, "
-                                      "...); null for a plain measurement"),
+            X("meas_reason", STR, "", "why p_drivewheel_kw is null (`no-can`, `no-reference-torque`: "
+                                      "torque in % and no reference torque on the bus, in `[can]` or "
+                                      "the vehicle, `clutch-unknown`, `clutch-disengaged`, "
+                                      "`brake-unknown`, `brake-on`) or which assumption it rests on "
+                                      "(`clutch-not-logged-assumed-engaged`, ..., and "
+                                      "`;interpolated-between-polls` for engine inputs filled between "
+                                      "OBD-II polls); null for a plain measurement"),
         ),
         key=("utc",),
         asset="power_1hz",

@@ -70,6 +70,9 @@ class Engine:
     max_torque_rpm: float | None = None
     idle_rpm: float | None = None
     max_rpm: float | None = None
+    # the 100 % of the engine's torque-percent signals (J1939 SPN 544 / OBD-II PID 0x63), N·m; used
+    # for measured power when the bus does not give it
+    reference_torque_nm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -172,6 +175,7 @@ VEHICLE_RANGES = {
     # [engine] and [accessory]
     "max_power_kw": _pos(1e5, "kW"), "max_power_rpm": _pos(1e5, "rpm"), "max_torque_nm": _pos(1e6, "N·m"),
     "max_torque_rpm": _pos(1e5, "rpm"), "idle_rpm": _pos(1e5, "rpm"), "max_rpm": _pos(1e5, "rpm"),
+    "reference_torque_nm": _pos(1e6, "N·m"),
     "kw_per_rpm": Range(-10.0, 10.0, "kW/rpm"), "kw": Range(-1e4, 1e4, "kW"),
     "gps_antenna_m": Range(-100.0, 100.0, "m"),
 }

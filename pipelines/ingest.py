@@ -45,6 +45,7 @@ class IngestSummary:
     skipped: list[str] = field(default_factory=list)
     failed: dict[str, str] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+    warnings: dict[str, list[str]] = field(default_factory=dict)
     catalog_error: str | None = None
     seconds: float = 0.0
 
@@ -90,6 +91,8 @@ class IngestSummary:
                 lines.append(markdown_table(cols, rows, lambda x: "" if x is None else str(x), align=True))
         except Exception as e:  # the summary is a convenience; never hide the ingest result
             lines.append(f"(summary table unavailable: {e})")
+        for k, ws in self.warnings.items():
+            lines.extend(f"WARNING {k}: {w}" for w in ws)
         for k, msg in self.failed.items():
             lines.append(f"FAILED {k}: {msg}")
         return "\n".join(lines)
@@ -170,6 +173,29 @@ def error_message(result, where: str | Path = "") -> str:
     return f"{where}: run failed"
 
 
+def _mission_warnings(lk: Lake, m) -> list[str]:
+    """The ``warnings`` of a mission's ``missions`` row (empty when it has none or cannot be read)."""
+    try:
+        row = lk.read("missions", m.vehicle_id, m.mission_id)
+        if row.height and "warnings" in row.columns and row["warnings"][0] is not None:
+            return [str(w) for w in row["warnings"][0].to_list()]
+    except Exception:  # noqa: BLE001 - warnings are a report; never fail the ingest over them
+        pass
+    return []
+
+
+def _failure_counts(full, cfg) -> dict:
+    """What the failed mission's GPS logs held (epochs, rejected lines, warnings), for its
+    ``missions`` row; empty when they cannot be read either."""
+    try:
+        from mobility.pipeline import stage_gps
+
+        gps = stage_gps(full, cfg, require_fix=False)
+        return {"fixes": gps.fixes, "rejects": gps.rejects.height, "warnings": gps.stats.get("warnings", [])}
+    except Exception:  # noqa: BLE001 - the counts are a courtesy; the error is the message
+        return {}
+
+
 def record_failure(lake: str | Path, mission, msg: str) -> str | None:
     """Write the failed mission's ``missions`` row (status 'error', the one-line message). Never
     raises: a failure to record (disk full...) is returned as one line."""
@@ -188,8 +214,10 @@ def record_failure(lake: str | Path, mission, msg: str) -> str | None:
                 cfg = load_mission(full.path / "mission.toml")
             except Exception:  # noqa: BLE001 - a config that cannot be read is the error itself
                 cfg = None
+        timed_out = "MOBILITY_MISSION_TIMEOUT_S" in (msg or "")  # reading it again would take as long
+        counts = _failure_counts(full, cfg) if cfg is not None and not full.refused and not timed_out else {}
         Lake(str(lake)).write("missions", full.vehicle_id, full.mission_id,
-                              missions_row(full, cfg, status="error", error=msg))
+                              missions_row(full, cfg, status="error", error=msg, **counts))
         return None
     except Exception as e:  # noqa: BLE001
         return f"could not record the failure of {mission.key}: {one_line(e, lake)}"
@@ -250,6 +278,11 @@ def ingest(landing: str | Path, lake: str | Path, *, force: bool = False, progre
             ok, msg = False, one_line(e, m.path)
         if ok:
             summary.done.append(m.key)
+            ws = _mission_warnings(lk, m)
+            if ws:
+                summary.warnings[m.key] = ws
+                for w in ws:
+                    print(f"mobility: warning: {m.key}: {w}", file=sys.stderr)
         else:
             summary.failed[m.key] = msg
             problem = record_failure(lake, m, msg)

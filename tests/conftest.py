@@ -1,5 +1,6 @@
 """Shared test infrastructure: the Hypothesis profiles, and the builders several test modules use,
-served as fixtures (``make_frames``, ``nmea_track``, ``write_mission``, ``straight_mission``).
+served as fixtures (``make_frames``, ``nmea_track``, ``nmea_epochs``, ``track_latlon``, ``write_mission``,
+``straight_mission``).
 
 Builders (each independent of the product's code except the schema it conforms to):
 
@@ -160,6 +161,45 @@ def build_nmea_track(t0: dt.datetime, lat0: float, lon0: float, heading_deg: np.
     return "\r\n".join(lines) + "\r\n"
 
 
+def build_track_latlon(lat0: float, lon0: float, heading_deg: np.ndarray, speed_mps: np.ndarray):
+    """Positions (lat, lon arrays) of the 1 Hz track ``build_nmea_track`` writes."""
+    lats, lons = [lat0], [lon0]
+    for i in range(1, len(speed_mps)):
+        step = 0.5 * (speed_mps[i - 1] + speed_mps[i])
+        lo, la, _ = GEOD.fwd(lons[-1], lats[-1], 0.5 * (heading_deg[i - 1] + heading_deg[i]), step)
+        lats.append(la)
+        lons.append(lo)
+    return np.array(lats), np.array(lons)
+
+
+def build_nmea_epochs(t0, lat, lon, alt_msl_m, speed_mps, course_deg, *, quality=None,
+                      geoid_sep_m: float = -20.0, hdop: float = 0.9, sats: int = 10, mode: str = "A") -> str:
+    """GGA+RMC from per-epoch arrays (``t0``: the UTC of the first epoch, then 1 Hz; or a list with
+    the UTC of every epoch). ``quality`` (GGA fix quality per epoch, default 1): where 0 the epoch has
+    no position and RMC status V; 6/7/8 keep the position with RMC status A and the mode indicator
+    E/M/S (dead reckoning, manual input, simulator)."""
+    n = len(lat)
+    q = np.ones(n, dtype=int) if quality is None else np.asarray(quality, int)
+    ind = {0: "N", 6: "E", 7: "M", 8: "S"}
+    lines = []
+    for i in range(n):
+        t = t0[i] if isinstance(t0, list | tuple) else t0 + dt.timedelta(seconds=i)
+        hms = t.strftime("%H%M%S.") + f"{t.microsecond // 10000:02d}"
+        if q[i] == 0:
+            lines.append(_cs(f"GPGGA,{hms},,,,,0,00,99.9,,M,,M,,"))
+            lines.append(_cs(f"GPRMC,{hms},V,,,,,,,{t.strftime('%d%m%y')},,,N"))
+            continue
+        la, ns = _lat(lat[i])
+        lo, ew = _lon(lon[i])
+        alt = "" if not np.isfinite(alt_msl_m[i]) else f"{alt_msl_m[i]:.2f}"
+        lines.append(_cs(f"GPGGA,{hms},{la},{ns},{lo},{ew},{int(q[i])},{sats:02d},{hdop:.1f},{alt},M,"
+                         f"{geoid_sep_m:.1f},M,,"))
+        kn = speed_mps[i] * 3600 / 1852
+        lines.append(_cs(f"GPRMC,{hms},A,{la},{ns},{lo},{ew},{kn:.3f},{course_deg[i] % 360:.2f},"
+                         f"{t.strftime('%d%m%y')},,,{ind.get(int(q[i]), mode)}"))
+    return "\r\n".join(lines) + "\r\n"
+
+
 def build_write_mission(landing: Path, vehicle_id: str, mission_id: str, nmea: str, toml: str) -> Path:
     d = landing / vehicle_id / mission_id
     d.mkdir(parents=True, exist_ok=True)
@@ -207,3 +247,15 @@ def write_mission():
 def straight_mission():
     """``straight_mission(landing, vehicle_id, mission_id, speed=10.0, n=120, vehicle=...) -> Path``."""
     return build_straight_mission
+
+
+@pytest.fixture(scope="session")
+def nmea_epochs():
+    """``nmea_epochs(t0, lat, lon, alt_msl_m, speed_mps, course_deg, quality=None, ...) -> str``."""
+    return build_nmea_epochs
+
+
+@pytest.fixture(scope="session")
+def track_latlon():
+    """``track_latlon(lat0, lon0, heading_deg, speed_mps) -> (lat, lon)`` of ``nmea_track``'s track."""
+    return build_track_latlon

@@ -149,15 +149,19 @@ def test_default_lag_is_two_seconds():
     assert r.info["gps_lag_s"] == 2.0 and r.info["gps_lag_method"] == "default"
 
 
-def test_constant_grade():
+@pytest.mark.parametrize("method, n_finite", [("thesis", 118), ("motion", 120)])
+def test_constant_grade(method, n_finite):
+    """thesis: the 5 s running mean keeps a linear height exact, and Eq. 11 loses the two ends;
+    motion (default): the least-squares dh/dx over 50 m of road is exact for a linear road, ends
+    included (one-sided windows), and dh/dt = V·grade."""
     t = np.arange(120.0)
     v, g = 8.0, 0.05
     lat, lon = straight(v * t)
     h = 100.0 + g * v * t
-    r = build_frames(fixes_from(t, lat, lon, h, v), cfg())
+    r = build_frames(fixes_from(t, lat, lon, h, v), cfg(grade_method=method))
     dh = col(r, "dhdt_mps")
-    assert np.nanmax(np.abs(dh - g * v)) < 1e-9  # 5 s running mean keeps a linear height exact
-    assert np.isfinite(dh).sum() == 118
+    assert np.nanmax(np.abs(dh - g * v)) < 1e-9
+    assert np.isfinite(dh).sum() == n_finite
     assert np.nanmax(np.abs(col(r, "grade") - g)) < 1e-9
 
 
@@ -167,10 +171,10 @@ def test_elevation_filter_is_a_5s_running_mean():
     lat, lon = straight(5 * t)
     h = np.full(30, 100.0)
     h[15] = 101.0
-    r = build_frames(fixes_from(t, lat, lon, h, 5.0), cfg())
+    r = build_frames(fixes_from(t, lat, lon, h, 5.0), cfg(grade_method="thesis"))
     hf = col(r, "alt_filtered_m")
     assert np.allclose(hf[13:18], 100.2) and np.allclose(hf[5:12], 100.0)
-    dh = col(r, "dhdt_mps")  # central difference of the filtered height
+    dh = col(r, "dhdt_mps")  # central difference of the filtered height (thesis formulation)
     assert dh[13] == pytest.approx(0.1) and dh[17] == pytest.approx(-0.1)
 
 
@@ -309,5 +313,5 @@ def test_empty_and_no_fix_raise_input_error():
     fx = fixes_from(t, lat, lon, 100.0, 5.0)
     with pytest.raises(InputError, match="no GPS epochs"):
         build_frames(fx.head(0), cfg())
-    with pytest.raises(InputError, match="no valid GPS fix"):
+    with pytest.raises(InputError, match="holds no fix usable for power: 10 epochs, 10 without a fix"):
         build_frames(fx.with_columns(pl.lit(0, dtype=pl.Int16).alias("fix_quality")), cfg())

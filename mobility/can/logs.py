@@ -18,6 +18,14 @@ samples, not by the length of the logs.
 `decode_logs(paths, dbcs, base_dir)` is the same with the signals collected into one table (or,
 with ``write_signals``, handed chunk by chunk to a writer).
 
+GNSS: the logger's own GNSS messages in a built-in layout (CANedge 2021 / 2024, `mobility.can.gnss`,
+recognised by their ids and sizes in the first chunk that has them, and only where no user DBC
+defines those ids) are decoded with the layout's DBC by a second decoder, only on the layout's
+channel, so they never decode a vehicle bus's frames; ``stats["gnss_layouts"]`` names them. With
+``collect`` (message names), the decoded rows of those messages are kept whole (`gnss_signals`),
+with the file and frame index of their frames (`frame_keys`): the GNSS fixes are built from them.
+``only(frames) -> mask`` decodes just the frames it selects (the GPS stage decodes only GNSS ids).
+
 Order: each file's chunks are taken in file order, each chunk sorted by time (stable); a file whose
 times run backwards across more than a chunk is decoded in file order. MF4 files are read whole
 and sorted (their channel groups come one after the other; CANedge loggers split logs into files
@@ -82,10 +90,19 @@ class LogStream:
     """
 
     def __init__(self, paths, dbcs, base_dir: str | Path | None = None, *, keep=None,
-                 chunk_bytes: int = CHUNK_BYTES, chunk_frames: int = CHUNK_FRAMES):
+                 chunk_bytes: int = CHUNK_BYTES, chunk_frames: int = CHUNK_FRAMES,
+                 collect: set[str] | None = None, only=None, gnss_layouts: bool = True):
         self.paths = [Path(p) for p in paths]
         self.base_dir = base_dir
+        self.dbcs = list(dbcs or [])
         self.decoder = Decoder(dbcs, reject_undecoded=True)
+        self.layouts: list | None = [] if not gnss_layouts else None  # None: not decided yet
+        self.gnss_decoder: Decoder | None = None
+        self.collect = set(collect or ())
+        self.only = only
+        self._collected: list[pl.DataFrame] = []
+        self._keys_parts: list[pl.DataFrame] = []
+        self._key_ids = {m.frame_id for db in self.dbcs for m in db.messages if m.name in self.collect}
         self.index = SignalIndex(keep if keep is not None else wanted(None))
         self.chunk_bytes = chunk_bytes
         self.chunk_frames = chunk_frames
@@ -198,19 +215,72 @@ class LogStream:
                                      f"(time, channel, id, data) are also in {self._source(self.paths[j])}: the same "
                                      "log twice; remove one copy (read twice it would double can_signals)")
 
+    def _split_gnss(self, frames: pl.DataFrame):
+        """[(decoder, frames)]: the built-in GNSS layouts' frames to their own decoder (decided on
+        the first chunk that shows a layout, module doc)."""
+        from mobility.can import gnss as G
+
+        if self.layouts is None:
+            found = G.detect_layouts(frames, self.dbcs)
+            if not found:
+                return [(self.decoder, frames)]
+            self.layouts = found
+            self.gnss_decoder = Decoder([G.layout_db(lay.name) for lay, _ch in found], obd2=False, j1939=False,
+                                        reject_undecoded=True)
+            self.stats["gnss_layouts"] = [f"{lay.name} (channel {ch}{', inferred' if lay.inferred else ''})"
+                                          for lay, ch in found]
+            self.collect |= set(G.CANEDGE_OFFSETS)
+            self._key_ids |= {lay.base + 2 for lay, _ch in found}
+        mask = G.layout_mask(self.layouts)
+        return [(self.decoder, frames.filter(~mask)), (self.gnss_decoder, frames.filter(mask))]
+
+    def _collect(self, signals: pl.DataFrame, frames: pl.DataFrame) -> None:
+        """Keep the rows of the ``collect`` messages whole, and the keys of their time frames."""
+        if not self.collect and not self._key_ids:
+            return
+        if self.collect:
+            msg = signals["message"].cast(pl.String)
+            sel = msg.is_in(list(self.collect))
+            if sel.any():
+                self._collected.append(signals.filter(sel).with_columns(
+                    pl.col("message").cast(pl.String), pl.col("signal").cast(pl.String),
+                    pl.col("unit").cast(pl.String), pl.col("channel").cast(pl.String)))
+        if self._key_ids and frames.height:
+            k = frames.filter(pl.col("frame_id").is_in(list(self._key_ids)))
+            if k.height:
+                self._keys_parts.append(k.select("t_log_s", pl.col("channel").cast(pl.String), "frame_id",
+                                                 "source_file", pl.col("line_no").cast(pl.Int64)))
+
+    def gnss_signals(self) -> pl.DataFrame:
+        """The decoded rows of the ``collect`` messages (CAN_SIGNALS columns, text as String)."""
+        return pl.concat(self._collected) if self._collected else empty(CAN_SIGNALS)
+
+    def frame_keys(self) -> pl.DataFrame | None:
+        """(t_log_s, channel, frame_id, source_file, line_no) of the collected time frames."""
+        return pl.concat(self._keys_parts) if self._keys_parts else None
+
     def signals(self) -> Iterator[pl.DataFrame]:
         """The decoded ``can_signals`` chunks (Categorical text columns), in decode order. Consume
         all of it; then ``rejects``, ``stats``, ``start_utc`` and ``index`` are complete."""
         for frames in self._merged():
-            out = self.decoder.feed(frames)
-            self.index.add(out.signals, out.blocks)
-            if out.rejects.height:
-                self._rejects.append(out.rejects)
-            self.n_signals += out.signals.height
-            if out.signals.height:
-                yield out.signals
+            if self.only is not None:
+                frames = frames.filter(self.only(frames))
+            parts = [(self.decoder, frames)]
+            if self.layouts is None or self.layouts:
+                parts = self._split_gnss(frames)
+            for decoder, fr in parts:
+                out = decoder.feed(fr)
+                self.index.add(out.signals, out.blocks)
+                if out.rejects.height:
+                    self._rejects.append(out.rejects)
+                self.n_signals += out.signals.height
+                if out.signals.height:
+                    self._collect(out.signals, fr)
+                    yield out.signals
         self._refuse_copies()
         dec = self.decoder.finish()
+        if self.gnss_decoder is not None:
+            dec = merge_decode_stats(dec, self.gnss_decoder.finish())
         self.stats["decode"] = {k: v for k, v in dec.items() if isinstance(v, int | float | str)}
         self.stats["decode_detail"] = dec
         self.rejects = pl.concat(self._rejects, how="diagonal_relaxed").select(
@@ -239,11 +309,13 @@ class DecodedLogs:
     stats: dict = field(default_factory=dict)
     start_utc: dt.datetime | None = None
     index: SignalIndex | None = None
+    gnss_signals: pl.DataFrame | None = None  # the ``collect`` messages' rows (LogStream)
+    frame_keys: pl.DataFrame | None = None
 
 
 def decode_logs(paths, dbcs, base_dir: str | Path | None = None, *, keep=None,
                 write_signals: Callable[[Iterable[pl.DataFrame]], object] | None = None,
-                chunk_bytes: int = CHUNK_BYTES) -> DecodedLogs:
+                chunk_bytes: int = CHUNK_BYTES, collect: set[str] | None = None, only=None) -> DecodedLogs:
     """Read and decode the CAN logs ``paths`` with the databases ``dbcs`` (``load_dbcs``; OBD-II and
     J1939 built-ins always apply), as `LogStream` does. ``source_file`` of frames and rejects is
     each path relative to ``base_dir`` when given (a mission folder: the same tables from any
@@ -257,7 +329,7 @@ def decode_logs(paths, dbcs, base_dir: str | Path | None = None, *, keep=None,
             write_signals(iter(()))
         return DecodedLogs(empty(CAN_SIGNALS), empty(REJECTS), {"files": 0, "n_frames": 0, "per_file": {}},
                            index=SignalIndex(keep if keep is not None else wanted(None)))
-    ls = LogStream(paths, dbcs, base_dir, keep=keep, chunk_bytes=chunk_bytes)
+    ls = LogStream(paths, dbcs, base_dir, keep=keep, chunk_bytes=chunk_bytes, collect=collect, only=only)
     if write_signals is not None:
         write_signals(ls.signals())
         signals = empty(CAN_SIGNALS)
@@ -265,7 +337,23 @@ def decode_logs(paths, dbcs, base_dir: str | Path | None = None, *, keep=None,
         parts = list(ls.signals())
         signals = pl.concat(parts) if parts else empty(CAN_SIGNALS)
     ls.stats["n_signals"] = ls.n_signals
-    return DecodedLogs(signals, ls.rejects, ls.stats, ls.start_utc, ls.index)
+    return DecodedLogs(signals, ls.rejects, ls.stats, ls.start_utc, ls.index, ls.gnss_signals(), ls.frame_keys())
+
+
+def merge_decode_stats(a: dict, b: dict) -> dict:
+    """One decoder's stats from those of two decoders fed disjoint frames (counts added, the
+    per-id and per-message maps joined, the coverage recomputed)."""
+    st = dict(a)
+    for k in ("n_frames", "n_decoded_frames", "n_transport_frames", "signals", "rejects"):
+        st[k] = int(a.get(k, 0) or 0) + int(b.get(k, 0) or 0)
+    for k in ("frames_per_id", "undecoded_ids", "messages"):
+        m = dict(a.get(k) or {})
+        for key, v in (b.get(k) or {}).items():
+            m[key] = m.get(key, 0) + v if isinstance(v, int) and isinstance(m.get(key, 0), int) else v
+        st[k] = m
+    n = st["n_frames"]
+    st["coverage"] = (st["n_decoded_frames"] + st["n_transport_frames"]) / n if n else None
+    return st
 
 
 def _relative(df: pl.DataFrame, base) -> pl.DataFrame:

@@ -6,7 +6,10 @@
 * ``engine_speed_rpm``: the mapped signal as is (rpm).
 * ``engine_torque_nm``: a signal with unit "%" times the reference torque: ``reference_torque_nm``
   from the config, else the median of decoded J1939 EC1 ``EngineReferenceTorque`` (SPN 544) or
-  OBD-II PID 0x63 ``EngineReferenceTorque``, else `InputError`. Units "Nm", "N.m", "N·m", "Nm"
+  OBD-II PID 0x63 ``EngineReferenceTorque``, else the vehicle catalog's
+  ``engine.reference_torque_nm``, else `InputError` (explicit mapping) or no rows (automatic
+  mapping; the % itself is kept as ``engine_torque_pct`` so that the seconds say
+  ``meas_reason = "no-reference-torque"``). Units "Nm", "N.m", "N·m", "Nm"
   are kept. A signal without a unit counts as % when its name says percent ("Percent", "Pct").
 * ``wheel_speed_rpm`` / ``wheel_speed_mps``: the listed wheel signals (config ``wheel_speed_rpm``,
   a name or a list) are **averaged over the listed wheels per timestamp** (wheels of one message
@@ -41,7 +44,7 @@ from mobility.errors import InputError
 
 MODEL_INPUTS = (
     "engine_speed_rpm", "engine_torque_nm", "wheel_speed_rpm", "wheel_speed_mps", "vehicle_speed_mps",
-    "clutch_engaged", "brake_on", "gear", "drawbar_n",
+    "clutch_engaged", "brake_on", "gear", "drawbar_n", "engine_torque_pct",
 )
 MAPPING_KEYS = ("engine_speed_rpm", "engine_torque", "wheel_speed_rpm", "wheel_speed", "vehicle_speed",
                 "clutch_engaged", "brake_on", "gear", "drawbar_n")
@@ -227,9 +230,12 @@ def _is_percent(unit: str, full: str) -> bool:
     return unit == "" and any(w in full.split(".", 1)[1].lower() for w in ("percent", "pct"))
 
 
-def model_inputs(signals, can_cfg: dict | None, dbcs=()) -> pl.DataFrame:
+def model_inputs(signals, can_cfg: dict | None, dbcs=(), *,
+                 vehicle_reference_torque_nm: float | None = None) -> pl.DataFrame:
     """The model's inputs from decoded signals (a ``can_signals`` table, or a `SignalIndex`
-    built while decoding), per the ``[can]`` mapping (module doc)."""
+    built while decoding), per the ``[can]`` mapping (module doc). ``vehicle_reference_torque_nm``:
+    the vehicle catalog's engine reference torque, used for a % torque when neither ``[can]
+    reference_torque_nm`` nor the bus (EC1, PID 0x63) gives one."""
     can_cfg = dict(can_cfg or {})
     index = signals if isinstance(signals, SignalIndex) else SignalIndex.from_table(signals, wanted(can_cfg))
     known = _known_names(index, dbcs)
@@ -278,10 +284,14 @@ def model_inputs(signals, can_cfg: dict | None, dbcs=()) -> pl.DataFrame:
         if _is_percent(unit, full):
             ref = can_cfg.get("reference_torque_nm")
             ref = float(ref) if ref is not None else index.reference_torque()
+            if ref is None and vehicle_reference_torque_nm is not None:
+                ref = float(vehicle_reference_torque_nm)
+            emit(df, "engine_torque_pct")
             if ref is None:
                 if explicit:
                     raise InputError(_WHERE, f"engine torque {full!r} is in % but there is no reference torque: "
-                                             "set reference_torque_nm, or log J1939 EC1 (SPN 544) / OBD-II PID 0x63")
+                                             "set reference_torque_nm, log J1939 EC1 (SPN 544) / OBD-II PID 0x63, "
+                                             "or give the vehicle's engine.reference_torque_nm")
             else:
                 emit(df.with_columns(value=pl.col("value") / 100.0 * ref), "engine_torque_nm")
         else:

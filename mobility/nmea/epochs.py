@@ -10,7 +10,7 @@ PRIORITY = {
     "lat": ("GGA", "GNS", "RMC", "GLL"), "lon": ("GGA", "GNS", "RMC", "GLL"),
     "alt": ("GGA", "GNS"), "sep": ("GGA", "GNS"), "quality": ("GGA",), "nsat": ("GGA", "GNS"),
     "hdop": ("GGA", "GNS", "GSA"), "pdop": ("GSA",), "vdop": ("GSA",),
-    "speed_kn": ("RMC", "VTG"), "course": ("RMC", "VTG"), "status": ("RMC",),
+    "speed_kn": ("RMC", "VTG"), "course": ("RMC", "VTG"), "status": ("RMC",), "pos_mode": ("RMC", "GNS"),
 }
 """For each epoch value, the sentence types it is taken from, first that has it wins."""
 

@@ -50,7 +50,7 @@ def _date_ddmmyy(i: int) -> pl.Expr:
 
 # fields (comma-separated, 0 = address) each sentence type's parser reads
 FIELDS = {"GGA": (1, 2, 3, 4, 5, 6, 7, 8, 9, 11), "GNS": (1, 2, 3, 4, 5, 6, 7, 8, 9, 10),
-           "RMC": (1, 2, 3, 4, 5, 6, 7, 8, 9), "GLL": (1, 2, 3, 4, 5, 6), "VTG": (1, 5, 7, 9),
+           "RMC": (1, 2, 3, 4, 5, 6, 7, 8, 9, 12), "GLL": (1, 2, 3, 4, 5, 6), "VTG": (1, 5, 7, 9),
            "GSA": (2, 15, 16, 17), "ZDA": (1, 2, 3, 4)}
 
 
@@ -76,16 +76,33 @@ def _gns() -> dict[str, pl.Expr]:
     nofix = mode_s.str.replace_all("N", "", literal=True).str.len_bytes() == 0
     return dict(tod_us=_tod(1), lat=_ok(~nofix, _latlon(2, 3, "S")), lon=_ok(~nofix, _latlon(4, 5, "W")),
                 alt=_ok(~nofix, alt), sep=_ok(~nofix, _num(10)), nsat=_f(7).cast(pl.Int16, strict=False), hdop=_num(8),
+                pos_mode=_gns_mode(mode_s),
                 abs_mode=pl.when(nofix).then(1).when(alt.is_not_null()).then(3).otherwise(2)
                 .cast(pl.Int8))
+
+
+POSITIONING_MODES = "ADFPR"
+"""RMC/GNS mode indicators (NMEA 0183 v2.3+) of a position a power model may use: A autonomous,
+D differential, F float RTK, P precise, R RTK. Not: E estimated (dead reckoning), M manual input,
+S simulator, N no fix."""
+
+
+def _gns_mode(mode_s: pl.Expr) -> pl.Expr:
+    """One mode indicator for GNS's per-constellation string ("AN": GPS autonomous, GLONASS no fix):
+    A when any constellation has a positioning mode, else the first character (E, M, S or N)."""
+    any_fix = mode_s.str.contains(f"[{POSITIONING_MODES}]")
+    first = mode_s.str.slice(0, 1)
+    return pl.when(any_fix).then(pl.lit("A")).when(first.str.len_bytes() == 1).then(first)
 
 
 def _rmc() -> dict[str, pl.Expr]:
     status = _f(2)
     fix = status == "A"
+    mode = _f(12)  # NMEA 2.3+; in a 2.0 sentence field 12 is the checksum (two hex digits)
     return dict(tod_us=_tod(1), status=status, lat=_ok(fix, _latlon(3, 4, "S")),
                 lon=_ok(fix, _latlon(5, 6, "W")), speed_kn=_ok(fix, _num(7)), course=_ok(fix, _num(8)),
                 date=_date_ddmmyy(9),
+                pos_mode=pl.when((mode.str.len_bytes() == 1) & mode.str.contains("^[ADEFMNPRS]$")).then(mode),
                 abs_mode=pl.when(status == "V").then(1).cast(pl.Int8), a_flag=status == "A")
 
 

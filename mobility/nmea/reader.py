@@ -29,7 +29,7 @@ _SPILL_MIN_EPOCHS = 100_000
 
 @dataclass
 class NmeaResult:
-    """What ``read_nmea`` returns: ``fixes`` (GPS_FIXES + mode, rmc_status, talker), ``rejects``
+    """What ``read_nmea`` returns: ``fixes`` (GPS_FIXES + mode, rmc_status, pos_mode, talker), ``rejects``
     (REJECTS) and ``stats`` (lines, sentences, epochs, rejects, span, rate_hz, warnings)."""
 
     fixes: pl.DataFrame
@@ -38,14 +38,14 @@ class NmeaResult:
 
 
 def fixes_of(ep: pl.DataFrame, src: str) -> pl.DataFrame:
-    """``gps_fixes`` columns (+ mode, rmc_status, talker, sentence_mask, last_line_no and the internal
+    """``gps_fixes`` columns (+ mode, rmc_status, pos_mode, talker, sentence_mask, last_line_no and the internal
     byte0/byte1) of resolved epochs."""
     return conform(ep.select(
         "utc", lat_deg="lat", lon_deg="lon", alt_msl_m="alt", geoid_sep_m="sep",
         alt_hae_m=pl.col("alt") + pl.col("sep"), speed_mps=pl.col("speed_kn") * KNOT_MPS,
         course_deg="course", fix_quality="quality", num_sats="nsat", hdop="hdop", pdop="pdop",
         vdop="vdop", source_file=pl.lit(src, pl.String), line_no="line_no",
-        mode=pl.col("mode").fill_null(1), rmc_status="status", talker="talker",
+        mode=pl.col("mode").fill_null(1), rmc_status="status", pos_mode="pos_mode", talker="talker",
         sentence_mask="sentence_mask", last_line_no="last_line", byte0="byte0", byte1="byte1", k="k",
     ), GPS_FIXES, "gps_fixes")
 

@@ -24,7 +24,7 @@ SENT_SCHEMA = {
     "lat": pl.Float64, "lon": pl.Float64, "alt": pl.Float64, "sep": pl.Float64,
     "quality": pl.Int16, "nsat": pl.Int16, "hdop": pl.Float64, "pdop": pl.Float64,
     "vdop": pl.Float64, "speed_kn": pl.Float64, "course": pl.Float64, "date": pl.Date,
-    "status": pl.String, "abs_mode": pl.Int8, "a_flag": pl.Boolean,
+    "status": pl.String, "abs_mode": pl.Int8, "a_flag": pl.Boolean, "pos_mode": pl.String,
     "b0": pl.Int64, "b1": pl.Int64,         # byte offsets (in the file) of the line's start and end
 }
 """Columns of the sentences frame (one row per used sentence, in line order)."""

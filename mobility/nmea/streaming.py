@@ -15,7 +15,7 @@ from mobility.nmea.reader import INTERNAL, file_warnings, stream_file
 from mobility.nmea.source import check_args, check_file
 from mobility.schemas import GPS_FIXES, REJECTS, conform
 
-FIXES_SCHEMA = {**GPS_FIXES, "mode": pl.Int8, "rmc_status": pl.String, "talker": pl.String,
+FIXES_SCHEMA = {**GPS_FIXES, "mode": pl.Int8, "rmc_status": pl.String, "pos_mode": pl.String, "talker": pl.String,
                 "sentence_mask": pl.Int16, "last_line_no": pl.Int64}
 """Columns and dtypes of the fixes frames of ``read_nmea`` / ``iter_nmea`` (GPS_FIXES + extras)."""
 
