@@ -659,14 +659,15 @@ class RoadGrade:
 def road_grade(g: SecondGrid, kin: Kinematics, trk: Track, speed_gps_mps: np.ndarray,
                cfg: MissionConfig, smooth=None) -> RoadGrade:
     """Grade and dh/dt of the road travelled (:mod:`mobility.grade`), after the kinematics whatever
-    they are. Height segments split at gaps, at the first fix after an epoch without a usable fix,
-    at altitude steps and after long stops. ``grade_method = "motion"`` (default): grade = the
-    least-squares dh/dx over ``grade_window_m`` of moving distance, dh/dt = V·grade (0 at rest);
-    flagged where |grade| > ``max_grade``. ``"thesis"``: dh/dt = Eq. 11 of the ``elevation_filter_s``
-    running mean (within height segments), grade = dh/dt / V as before; flagged where
-    |dh/dt| > max_grade·V + ``mobility.grade.DHDT_NOISE_MPS``; with the smoother (``smooth``, issue
-    16) the thesis formulation keeps the smoother's dh/dt and grade. Under "motion" with the
-    smoother, σ of the grade (the fit's standard error) and of V·grade (with the speed's σ) too."""
+    they are. ``grade_method = "motion"`` (default): dh/dt = V·grade while moving and 0 at rest
+    (a vehicle at rest does no work), with the road grade of the kinematics: the smoother's θ
+    (``smooth``, issue 16: a road-grade state per metre travelled, the height drift apart), else
+    (``kinematics = "thesis"``) the least-squares dh/dx over ``grade_window_m`` of moving distance
+    within height segments (``mobility.grade``); flagged where |grade| > ``max_grade``.
+    ``"thesis"``: Eq. 9 as printed, dh/dt = Eq. 11 of the ``elevation_filter_s`` running mean of the
+    height (within height segments), grade = dh/dt / V; flagged where |dh/dt| > max_grade·V +
+    ``mobility.grade.DHDT_NOISE_MPS``. Height segments split at gaps, at the first fix after an
+    epoch without a usable fix, at altitude steps and after long stops."""
     H = g.arr("_h")
     moving = trk.moving == 1.0
     known = np.isfinite(trk.moving)
@@ -676,18 +677,13 @@ def road_grade(g: SecondGrid, kin: Kinematics, trk: Track, speed_gps_mps: np.nda
     hseg, why = _grade.height_segments(g.t_s, g.seg, g.has_fix, no_fix_epoch, H, mov_gps)
     n = len(g.t_s)
     v = kin.speed_mps
+    info = {"height_segments": why, "grade_method": cfg.grade_method}
     if not np.isfinite(H).any():  # no altitude in the log: flat ground (kinematics says dh/dt = 0)
         grade = np.where(moving, 0.0, np.nan)
-        return RoadGrade(grade, kin.dhdt_mps, hseg, np.zeros(n, bool), "",
-                         {"height_segments": why, "grade_method": cfg.grade_method})
+        return RoadGrade(grade, kin.dhdt_mps, hseg, np.zeros(n, bool), "", {**info, "grade_source": "none"})
     grade_se = dhdt_sd = None
-    if cfg.grade_method == "thesis" and smooth is not None:
-        dhdt, grade = kin.dhdt_mps, trk.grade
-        vv = np.nan_to_num(np.abs(v), nan=0.0)
-        with np.errstate(invalid="ignore"):
-            bad = np.abs(dhdt) > cfg.max_grade * vv + _grade.DHDT_NOISE_MPS
-        label = f"dhdt>{cfg.max_grade:g}V"
-    elif cfg.grade_method == "thesis":
+    at_rest = g.has_fix & known & ~moving
+    if cfg.grade_method == "thesis":
         h_f = running_mean(g.t_s, np.where(hseg >= 0, H, np.nan), hseg, cfg.elevation_filter_s)
         dhdt = central_difference(g.t_s, h_f, hseg)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -695,25 +691,25 @@ def road_grade(g: SecondGrid, kin: Kinematics, trk: Track, speed_gps_mps: np.nda
         vv = np.nan_to_num(np.abs(v), nan=0.0)
         with np.errstate(invalid="ignore"):
             bad = np.abs(dhdt) > cfg.max_grade * vv + _grade.DHDT_NOISE_MPS
-        label = f"dhdt>{cfg.max_grade:g}V"
+        label, source = f"dhdt>{cfg.max_grade:g}V", "thesis-running-mean"
+    elif smooth is not None:
+        grade = np.where(moving, trk.grade, np.nan)
+        dhdt = np.where(moving, kin.dhdt_mps, np.where(at_rest, 0.0, np.nan))
+        with np.errstate(invalid="ignore"):
+            bad = np.abs(grade) > cfg.max_grade
+        label, source = f"grade>{cfg.max_grade:g}", "smoother"
     else:
         x = _grade.along_track_distance_m(g.t_s, speed_gps_mps, mov_gps, g.seg)
         use = mov_gps & np.isfinite(H)
         grade, grade_se = _grade.grade_over_distance(x, H, hseg, use, cfg.grade_window_m, return_se=True)
-        dhdt = np.where(moving, v * grade, np.where(g.has_fix & known & ~moving, 0.0, np.nan))
+        dhdt = np.where(moving, v * grade, np.where(at_rest, 0.0, np.nan))
         grade = np.where(moving | mov_gps, grade, np.nan)
-        if smooth is not None:
-            sv = np.asarray(smooth.speed_sd_mps, float)
-            dhdt_sd = np.where(moving, np.hypot(grade * sv, v * grade_se),
-                               np.where(np.isfinite(dhdt), 0.0, np.nan))
-            grade_se = np.where(np.isfinite(grade), grade_se, np.nan)
         with np.errstate(invalid="ignore"):
             bad = np.abs(grade) > cfg.max_grade
-        label = f"grade>{cfg.max_grade:g}"
-    info = {"height_segments": why, "grade_method": cfg.grade_method,
-            "n_grade_implausible": int(bad.sum()),
-            "n_moving_without_grade": int((moving & ~np.isfinite(grade)).sum())}
-    return RoadGrade(grade, dhdt, hseg, bad, label, info, grade_se if smooth is not None else None, dhdt_sd)
+        label, source = f"grade>{cfg.max_grade:g}", "distance-fit"
+    info.update({"grade_source": source, "n_grade_implausible": int(bad.sum()),
+                 "n_moving_without_grade": int((moving & ~np.isfinite(grade)).sum())})
+    return RoadGrade(grade, dhdt, hseg, bad, label, info, grade_se, dhdt_sd)
 
 
 def quality_flags(g: SecondGrid, accel_mps2: np.ndarray, cfg: MissionConfig,
@@ -969,9 +965,10 @@ def build_frames(fixes: pl.DataFrame, cfg: MissionConfig, can_inputs: pl.DataFra
         can1 = can_to_1hz(can, alignment.can_clock_offset_s, alignment.can_clock_drift, cfg.vehicle, radius)
     frames = assemble(g, epsg, speeds, speed_source, kin, trk, gps_flag, can1)
     frames = frames.with_columns(kin_columns(smooth, frames.height))
-    if smooth is not None and rg.dhdt_sd_mps is not None:  # the σ of the motion grade's dh/dt and grade
-        frames = frames.with_columns(pl.Series("dhdt_sd_mps", rg.dhdt_sd_mps, dtype=pl.Float64).fill_nan(None),
-                                     pl.Series("grade_sd", rg.grade_sd, dtype=pl.Float64).fill_nan(None))
+    if smooth is not None and cfg.grade_method == "motion":  # a vehicle at rest: dh/dt exactly 0
+        at_rest = (frames["moving"] == False).fill_null(False)  # noqa: E712
+        frames = frames.with_columns(pl.when(at_rest).then(0.0).otherwise(pl.col("dhdt_sd_mps"))
+                                     .alias("dhdt_sd_mps"))
     if not np.isfinite(H).any():
         height = "none: the log has no altitude; dh/dt and grade taken as 0 (flat ground)"
     else:

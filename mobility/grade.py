@@ -3,12 +3,16 @@
 A vehicle at rest does no work against gravity. The thesis' grade power P = m·g·dh/dt (Bozdech 2011,
 Eq. 9) with dh/dt from a 5 s running mean of the receiver's altitude turns altitude noise into power
 at 0 m/s: a receiver parked for 10 minutes wanders by metres, and after a fix is regained its
-altitude jumps. The default here (``grade_method = "motion"``) takes the grade of the road travelled
-and multiplies it by the speed:
+altitude jumps. The default (``grade_method = "motion"``, ``mobility.frames.road_grade``) takes the
+grade of the road travelled and multiplies it by the speed, and a vehicle at rest gets dh/dt = 0:
+
+    dh/dt = V·grade  (V horizontal speed, m/s; = V_road·sin θ), so P_grade = m·g·V·grade (kW /1000)
+
+The grade is the kinematics': the smoother's road-grade state θ (``mobility.kinematics``, the default
+``kinematics = "smoother"``), or, with ``kinematics = "thesis"``, the fit of this module:
 
     grade = dh/dx, the least-squares slope of height h (m) against the horizontal distance x (m)
             travelled, over the moving seconds within ±``window_m``/2 of the second (``grade_over_distance``)
-    dh/dt = V·grade  (V horizontal speed, m/s; = V_road·sin θ), so P_grade = m·g·V·grade (kW /1000)
 
 x advances only while the vehicle moves (``along_track_distance_m``), so a parked phase has one x and
 adds no distance, no grade and no energy, whatever its altitude does. Heights are compared only
@@ -31,11 +35,13 @@ import numpy as np
 GRADE_METHODS = ("motion", "thesis")
 WINDOW_M = 100.0
 """Default distance window of the grade fit (m). Measured on the 14 simulated missions of the
-sample fleet (``mobility simulate``, seed 0; Garmin-like and Trimble-like receivers, truth known),
-RMS error of dh/dt over the moving seconds: 100 m window 0.075-0.108 m/s for the Strykers and
-0.056-0.090 (Garmin) / 0.005-0.040 (Trimble) for the Equinox, against 0.125-0.132, 0.125-0.174 and
-0.018-0.032 m/s for the thesis' 5 s running mean (50 m: 0.096-0.216 for the Strykers). A 2 km
-hill loses 0.3 % of its slope. At 1 Hz the window holds 4 points at 90 km/h, 10 at 36 km/h."""
+sample fleet (``mobility simulate``, seed 0; Garmin-like and Trimble-like receivers, truth known;
+``kinematics = "thesis"`` speeds), RMS error of dh/dt over the moving seconds: 100 m window
+0.075-0.108 m/s for the Strykers and 0.056-0.090 (Garmin) / 0.005-0.040 (Trimble) for the Equinox,
+against 0.125-0.132, 0.125-0.174 and 0.018-0.032 m/s for the thesis' 5 s running mean (50 m:
+0.096-0.216 for the Strykers). The smoother's θ·V does better still (0.057-0.072, 0.003-0.071,
+0.001-0.026 m/s), which is why it is the grade under the default kinematics. A 2 km hill loses
+0.3 % of its slope. At 1 Hz the window holds 4 points at 90 km/h, 10 at 36 km/h."""
 MAX_GRADE = 0.6
 JUMP_M = 3.0
 STOP_SPLIT_S = 30.0

@@ -438,6 +438,9 @@ SPECS_LIST: list[Table] = [
             X("kin_height_evals", I64, "count", "likelihood evaluations of the height fit"),
             X("gps_source", STR, "", "`nmea` or `can` (GNSS on the CAN bus)"),
             X("grade_method", STR, "", "mission.toml `grade_method`: `motion` or `thesis`"),
+            X("grade_source", STR, "", "where the grade came from: `smoother` (θ of `mobility.kinematics`), "
+                                       "`distance-fit` (`mobility.grade`, kinematics = thesis), "
+                                       "`thesis-running-mean` (Eq. 9) or `none` (no altitude)"),
             X("n_grade_implausible", I64, "count", "seconds flagged for a grade (or dh/dt) beyond "
                                                    "`max_grade`"),
             X("n_moving_without_grade", I64, "count", "moving seconds whose height segment is too "

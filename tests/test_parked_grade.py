@@ -35,7 +35,8 @@ def drive(n=300, v=12.0):
     return np.clip(np.minimum(t / 20.0, (n - 1 - t) / 20.0), 0, 1) * v
 
 
-def mission(tmp_path, name, parked: bool, nmea_epochs, track_latlon, grade_method: str | None = None):
+def mission(tmp_path, name, parked: bool, nmea_epochs, track_latlon, grade_method: str | None = None,
+            kinematics: str | None = None):
     rng = np.random.default_rng(7)
     v1, v2 = drive(), drive()
     park = 600
@@ -65,15 +66,20 @@ def mission(tmp_path, name, parked: bool, nmea_epochs, track_latlon, grade_metho
     toml = 'vehicle = "stryker-icv"\ngps_lag_s = 0.0\n'
     if grade_method:
         toml += f'grade_method = "{grade_method}"\n'
+    if kinematics:
+        toml += f'kinematics = "{kinematics}"\n'
     (d / "mission.toml").write_text(toml)
     return run_mission(d), v, x
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory, nmea_epochs, track_latlon):
+@pytest.fixture(scope="module", params=["smoother", "thesis"])
+def runs(request, tmp_path_factory, nmea_epochs, track_latlon):
+    """The rule holds whatever the kinematics (issue 16's smoother, the default, or the thesis'
+    filters): it is in the grade step and the power step."""
     tp = tmp_path_factory.mktemp("parked")
-    return {"parked": mission(tp, "parked", True, nmea_epochs, track_latlon),
-            "ref": mission(tp, "ref", False, nmea_epochs, track_latlon)}
+    k = request.param
+    return {"parked": mission(tp, "parked", True, nmea_epochs, track_latlon, kinematics=k),
+            "ref": mission(tp, "ref", False, nmea_epochs, track_latlon, kinematics=k)}
 
 
 def test_parked_phase_adds_no_energy(runs):
@@ -87,8 +93,11 @@ def test_no_power_at_rest(runs):
     j = out["frames_1hz"].select("utc", "speed_gps_mps", "moving").join(out["power_1hz"], on="utc")
     rest = j.filter(pl.col("moving").not_() & pl.col("p_mobility_kw").is_not_null())
     assert rest.height > 500
-    assert rest["p_grade_kw"].abs().max() == 0.0
-    assert rest["p_mobility_kw"].abs().max() < 0.5  # P_MR·V with the SOG noise of a parked receiver
+    assert rest["p_grade_kw"].abs().max() == 0.0  # every second not moving, moving off included
+    parked = j.filter(pl.col("utc").is_between(T0 + dt.timedelta(seconds=305), T0 + dt.timedelta(seconds=895)))
+    assert parked.height == 591
+    # the whole model while parked: P_MR·V with the SOG noise of a parked receiver, nothing else
+    assert parked["p_mobility_kw"].drop_nulls().abs().max() < 0.5
 
 
 def test_grade_power_of_the_moving_part_is_the_road_s(runs):
