@@ -70,8 +70,9 @@ def test_explicit_mapping_truck():
     assert by["engine_speed_rpm"] == 650.0
     assert by["engine_torque_nm"] == pytest.approx(0.07 * 2000)  # config reference wins over EC1's 2386
     assert by["vehicle_speed_mps"] == 0.0
-    assert set(mi["input"].unique()) <= {"engine_speed_rpm", "engine_torque_nm", "vehicle_speed_mps", "brake_on",
-                                         "clutch_engaged", "gear"}
+    assert by["engine_torque_pct"] == pytest.approx(7.0)  # the % as logged, kept beside the N·m
+    assert set(mi["input"].unique()) <= {"engine_speed_rpm", "engine_torque_nm", "engine_torque_pct",
+                                         "vehicle_speed_mps", "brake_on", "clutch_engaged", "gear"}
     assert set(mi.filter(pl.col("input").is_in(["brake_on", "clutch_engaged"]))["value"].unique()) <= {0.0, 1.0}
 
 
@@ -89,7 +90,9 @@ def test_percent_torque_without_reference_is_an_error():
     with pytest.raises(InputError, match="reference"):
         model_inputs(sig, {"engine_torque": "OBD2.ActualEngineTorque"}, [])
     mi = model_inputs(sig, {"engine_torque": "OBD2.ActualEngineTorque", "reference_torque_nm": 300}, [])
-    assert mi.height == sig.filter(pl.col("signal") == "ActualEngineTorque").height
+    n = sig.filter(pl.col("signal") == "ActualEngineTorque").height
+    assert mi.filter(pl.col("input") == "engine_torque_nm").height == n
+    assert mi.filter(pl.col("input") == "engine_torque_pct").height == n  # the % kept as logged
 
 
 def test_auto_mapping_without_config():

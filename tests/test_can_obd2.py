@@ -55,7 +55,9 @@ def test_torque_percent_times_pid_63(car24):
     _fr, res = car24
     mi = model_inputs(res.signals, {"engine_torque": "OBD2.ActualEngineTorque"}, [])
     pct = _sig(res, "ActualEngineTorque").sort("t_log_s")["value"].to_numpy()
-    np.testing.assert_allclose(mi["value"].to_numpy(), pct / 100 * 250)
+    nm = mi.filter(pl.col("input") == "engine_torque_nm")["value"].to_numpy()
+    np.testing.assert_allclose(nm, pct / 100 * 250)
+    np.testing.assert_allclose(mi.filter(pl.col("input") == "engine_torque_pct")["value"].to_numpy(), pct)
 
 
 def test_obd_speed_agrees_with_gnss_speed():
