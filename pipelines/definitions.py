@@ -15,6 +15,7 @@ from assets.mission import MISSION_ASSETS
 from mobility.config import split_partition_key
 from mobility.landing import Mission, check_lake_outside_landing, scan_landing
 from mobility.state import HashIndex, RequestLog
+from pipelines import landing_watch as watch
 from pipelines.ingest import MISSION_TIMEOUT_S, error_message, record_failure
 from pipelines.maintenance import lake_maintenance, lake_maintenance_schedule
 from resources import LakeResource, LandingResource, build_resources
@@ -38,26 +39,38 @@ fleet_rollup_job = dg.define_asset_job(
     description="Rebuild the DuckDB catalog (views over the lake, fleet duty-cycle views).",
 )
 
-@dg.sensor(job=mission_job, minimum_interval_seconds=SENSOR_INTERVAL_S, default_status=dg.DefaultSensorStatus.RUNNING)
+@dg.sensor(jobs=[mission_job, fleet_rollup_job], minimum_interval_seconds=SENSOR_INTERVAL_S,
+           default_status=dg.DefaultSensorStatus.RUNNING)
 def landing_sensor(context: dg.SensorEvaluationContext, landing: LandingResource, lake: LakeResource):
     """Scan the landing folder; add new missions as partitions; request a run for each new or
     changed mission (run key = partition key + fingerprint of the files' sizes and SHA-256), at most
     MOBILITY_MAX_RUNS_PER_TICK per tick so a large archive does not flood the instance. A lake
     inside the landing (or the reverse) stops the sensor with one line.
 
-    Its state is outside the cursor, in the ingest state file (``mobility.state``): the files'
-    hashes by (path, size, mtime), so a tick hashes only new or changed files, also after a
-    restart, and the fingerprint requested per mission. The cursor is a short summary."""
+    Its state is mostly outside the cursor, in the ingest state file (``mobility.state``): the
+    files' hashes by (path, size, mtime), so a tick hashes only new or changed files, also after a
+    restart, and the fingerprint requested per mission. The cursor holds the removed folders
+    waiting for their grace period and a digest of the refused list.
+
+    Refused folders and files are logged and listed with their reasons in the ``landing`` asset's
+    metadata (and the skip message). A mission whose folder is gone for MOBILITY_REMOVE_GRACE_S
+    (60 s) is removed: its rows leave the lake, its partition is deleted and the catalog refreshed
+    (``pipelines/landing_watch.py``)."""
     check_lake_outside_landing(landing.root, lake.root)
+    cur = json.loads(context.cursor) if context.cursor else {}
     state = lake.state_dir()
     with HashIndex(state) as index:
         scan = scan_landing(landing.root, hash_cache=index)
-    log = RequestLog(state)
     for problem in scan.problems:
         context.log.warning(problem)
-    existing = set(context.instance.get_dynamic_partitions(missions_partitions.name))
+    refused = watch.refused_entries(landing.root, scan)
+    digest = watch.refused_digest(refused) + f":{len(scan.missions)}"
+    events = [watch.landing_observation(landing.root, scan, refused)] if digest != cur.get("observed") else []
+    partitions = list(context.instance.get_dynamic_partitions(missions_partitions.name))
+    existing = set(partitions)
     new_keys = [m.key for m in scan.missions if m.key not in existing]
-    requests, requested = [], {}
+    requests, requested, removed = [], {}, []
+    log = RequestLog(state)
     try:
         for mission in scan.missions:
             fp = mission.fingerprint
@@ -66,16 +79,51 @@ def landing_sensor(context: dg.SensorEvaluationContext, landing: LandingResource
             if len(requests) >= MAX_RUNS_PER_TICK:
                 break
             requests.append(dg.RunRequest(run_key=f"{mission.key}:{fp}", partition_key=mission.key,
-                                          tags={"mobility/fingerprint": fp}))
+                                          job_name=mission_job.name, tags={"mobility/fingerprint": fp}))
             requested[mission.key] = fp
         log.set_many(requested)
+        due, missing, warning = watch.removals(landing.root, partitions, scan, cur.get("missing", {}), time.time())
+        if warning and partitions:
+            context.log.warning(warning)
+        lk = lake.lake()
+        for key in due:
+            if context.instance.get_runs(filters=dg.RunsFilter(tags={"dagster/partition": key},
+                                                               statuses=NOT_FINISHED), limit=1):
+                missing[key] = time.time()  # its run ends first; removed on a later tick
+                continue
+            try:
+                n = watch.remove_mission(lk, key)
+            except Exception as e:  # noqa: BLE001 - kept as a partition, tried again next tick
+                context.log.error(f"{key}: mission folder removed, but its rows could not be removed: {e}")
+                missing[key] = time.time()
+                continue
+            context.log.info(f"{key}: mission folder removed from the landing: its rows left {n} lake "
+                             "table(s), its partition is deleted")
+            removed.append(key)
+        if removed:
+            log.forget(removed)  # back in the landing = ingested again
     finally:
         log.close()
+    if removed:
+        requests.append(dg.RunRequest(run_key=f"catalog-after-removal-{int(time.time())}-{'+'.join(removed)}"[:200],
+                                      job_name=fleet_rollup_job.name, tags={"mobility/reason": "missions removed"}))
+    part_requests = []
+    if new_keys:
+        part_requests.append(missions_partitions.build_add_request(new_keys))
+    if removed:
+        part_requests.append(missions_partitions.build_delete_request(removed))
+    skip = None
+    if not requests:
+        skip = (f"{len(scan.missions)} mission(s), none new or changed"
+                + (f"; {len(refused)} refused: " + "; ".join(f"{w}: {y}" for w, y in refused[:3])
+                   + (" ..." if len(refused) > 3 else "") + " (all in the landing asset's metadata)"
+                   if refused else "")
+                + (f"; {len(missing)} removed folder(s) waiting {watch.REMOVE_GRACE_S:.0f} s" if missing else ""))
     return dg.SensorResult(
-        run_requests=requests,
-        dynamic_partitions_requests=[missions_partitions.build_add_request(new_keys)] if new_keys else [],
-        cursor=json.dumps({"missions": len(scan.missions), "requested": len(requests)}),
-    )
+        run_requests=requests, dynamic_partitions_requests=part_requests, asset_events=events,
+        cursor=json.dumps({"missions": len(scan.missions), "requested": len(requested), "missing": missing,
+                           "observed": digest}, sort_keys=True),
+        skip_reason=skip)
 
 
 NOT_FINISHED = [dg.DagsterRunStatus.QUEUED, dg.DagsterRunStatus.NOT_STARTED, dg.DagsterRunStatus.STARTING,
@@ -200,7 +248,7 @@ fleet_rollup_schedule = dg.ScheduleDefinition(
 
 def make_definitions(landing: str | None = None, lake: str | None = None) -> dg.Definitions:
     return dg.Definitions(
-        assets=[*MISSION_ASSETS, fleet_catalog],
+        assets=[watch.landing_spec(), *MISSION_ASSETS, fleet_catalog],
         resources=build_resources(landing, lake),
         sensors=[landing_sensor, after_mission_runs],
         schedules=[fleet_rollup_schedule, lake_maintenance_schedule],

@@ -45,7 +45,9 @@ def test_sensor_new_changed_and_unchanged_missions(tmp_path, straight_mission):
         old_key = [rr.run_key for rr in r1.run_requests if rr.partition_key == "veh-a.m2"][0]
         assert r3.run_requests[0].run_key != old_key
         # the cursor is a short summary, not a map of the fleet
-        assert json.loads(r3.cursor) == {"missions": 2, "requested": 1}
+        cur = json.loads(r3.cursor)
+        assert {k: cur[k] for k in ("missions", "requested")} == {"missions": 2, "requested": 1}
+        assert cur["missing"] == {}
 
 
 def test_sensor_state_survives_a_restart_without_rehashing(tmp_path, monkeypatch, straight_mission):
