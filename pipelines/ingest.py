@@ -161,7 +161,7 @@ def error_message(result, where: str | Path = "") -> str:
             while err.cause is not None:
                 err = err.cause
             lines = [x for x in (err.message or "").strip().splitlines() if x.strip()]
-            msg = lines[-1].strip() if lines else err.cls_name
+            msg = lines[0].strip() if lines else err.cls_name  # the first line says what (then context)
             for cls in ("mobility.errors.InputError", "InputError", "pipelines.ingest.MissionTimeout",
                         "MissionTimeout"):
                 if msg.startswith(cls + ": "):
