@@ -100,8 +100,21 @@ class MissionConfig:
     gap_split_s: float = 5.0
     grade_method: str = "motion"  # P_grade from the road travelled (mobility.grade); "thesis": Eq. 9 as printed
     grade_window_m: float = 100.0  # m, distance window of the grade fit (mobility.grade.WINDOW_M)
-    max_grade: float = 0.6  # steeper grades are flagged (military wheeled vehicles are rated to 60 %)
+    max_grade: float | None = None  # steeper grades are flagged; None: the vehicle's, else ROAD_MAX_GRADE
     gps: dict[str, Any] = field(default_factory=dict)  # [gps]: GNSS signals on a CAN bus
+
+
+ROAD_MAX_GRADE = 0.35
+"""Grade flagged for a vehicle whose catalog entry gives no ``max_grade``: the steepest public roads
+are 35-37 % (Baldwin Street, Dunedin, 34.8 %; Ffordd Pen Llech, Harlech, 37 %)."""
+
+
+def max_grade(cfg: MissionConfig) -> float:
+    """The steepest grade taken as real: mission.toml ``max_grade``, else the vehicle's, else
+    ``ROAD_MAX_GRADE``."""
+    if cfg.max_grade is not None:
+        return cfg.max_grade
+    return cfg.vehicle.max_grade if cfg.vehicle.max_grade is not None else ROAD_MAX_GRADE
 
 
 def _field_defaults(cls) -> dict[str, Any]:

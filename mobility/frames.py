@@ -65,7 +65,7 @@ from pyproj import Geod, Transformer
 from mobility import fixes as _fixes
 from mobility import grade as _grade
 from mobility.clock import Alignment, CanTiming, GpsSpeeds, align, plain
-from mobility.config import MissionConfig
+from mobility.config import MissionConfig, max_grade
 from mobility.errors import InputError
 from mobility.schemas import FRAMES_1HZ, conform
 
@@ -690,14 +690,15 @@ def road_grade(g: SecondGrid, kin: Kinematics, trk: Track, speed_gps_mps: np.nda
             grade = np.where(moving & (speed_gps_mps >= V_ON_MPS), dhdt / speed_gps_mps, np.nan)
         vv = np.nan_to_num(np.abs(v), nan=0.0)
         with np.errstate(invalid="ignore"):
-            bad = np.abs(dhdt) > cfg.max_grade * vv + _grade.DHDT_NOISE_MPS
-        label, source = f"dhdt>{cfg.max_grade:g}V", "thesis-running-mean"
+            bad = np.abs(dhdt) > max_grade(cfg) * vv + _grade.DHDT_NOISE_MPS
+        label, source = f"dhdt>{max_grade(cfg):g}V", "thesis-running-mean"
     elif smooth is not None:
-        grade = np.where(moving, trk.grade, np.nan)
+        theta = np.asarray(smooth.grade, float)
+        grade = np.where(moving, theta, np.nan)
         dhdt = np.where(moving, kin.dhdt_mps, np.where(at_rest, 0.0, np.nan))
         with np.errstate(invalid="ignore"):
-            bad = np.abs(grade) > cfg.max_grade
-        label, source = f"grade>{cfg.max_grade:g}", "smoother"
+            bad = np.abs(grade) > max_grade(cfg)
+        label, source = f"grade>{max_grade(cfg):g}", "smoother"
     else:
         x = _grade.along_track_distance_m(g.t_s, speed_gps_mps, mov_gps, g.seg)
         use = mov_gps & np.isfinite(H)
@@ -705,8 +706,8 @@ def road_grade(g: SecondGrid, kin: Kinematics, trk: Track, speed_gps_mps: np.nda
         dhdt = np.where(moving, v * grade, np.where(at_rest, 0.0, np.nan))
         grade = np.where(moving | mov_gps, grade, np.nan)
         with np.errstate(invalid="ignore"):
-            bad = np.abs(grade) > cfg.max_grade
-        label, source = f"grade>{cfg.max_grade:g}", "distance-fit"
+            bad = np.abs(grade) > max_grade(cfg)
+        label, source = f"grade>{max_grade(cfg):g}", "distance-fit"
     info.update({"grade_source": source, "n_grade_implausible": int(bad.sum()),
                  "n_moving_without_grade": int((moving & ~np.isfinite(grade)).sum())})
     return RoadGrade(grade, dhdt, hseg, bad, label, info, grade_se, dhdt_sd)
@@ -903,7 +904,7 @@ def frames_warnings(info: dict, alignment: Alignment, cfg: MissionConfig) -> lis
         w.append(f"GPS lag {alignment.gps_lag_s:g} s by default: {alignment.gps_lag_note}")
     n = info.get("n_grade_implausible") or 0
     if n:
-        w.append(f"{n} seconds with a grade steeper than max_grade = {cfg.max_grade:g} (or dh/dt beyond it) "
+        w.append(f"{n} seconds with a grade steeper than max_grade = {max_grade(cfg):g} (or dh/dt beyond it) "
                  "are flagged and not counted")
     return w
 

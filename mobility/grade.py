@@ -20,9 +20,9 @@ within a **height segment** (``height_segments``): a new one starts at a new fra
 at the first fix after an epoch without a usable fix (the altitude jumps when a fix is regained), at
 an altitude step between consecutive fixes that the neighbouring steps do not share (more than
 ``jump_m``), and when the vehicle moves off after standing longer than ``stop_split_s`` (the wander of
-a parked receiver is not a hill). A grade steeper than ``max_grade`` (mission.toml, default 0.6:
-the steepest slope military wheeled vehicles are rated for; public roads stop near 0.35) is flagged
-and the second not counted. ``grade_method = "thesis"`` keeps Eq. 9 with the 5 s running mean (for
+a parked receiver is not a hill). A grade steeper than ``max_grade`` (mission.toml, else the vehicle's, else
+``mobility.config.ROAD_MAX_GRADE`` = 0.35, the steepest public roads; the Stryker is rated to 0.6) is
+flagged and the second not counted. ``grade_method = "thesis"`` keeps Eq. 9 with the 5 s running mean (for
 reproducing the thesis' tables), within the same height segments, and flags a dh/dt beyond
 ``max_grade``·V + ``DHDT_NOISE_MPS``.
 
@@ -42,7 +42,6 @@ against 0.125-0.132, 0.125-0.174 and 0.018-0.032 m/s for the thesis' 5 s running
 0.096-0.216 for the Strykers). The smoother's θ·V does better still (0.057-0.072, 0.003-0.071,
 0.001-0.026 m/s), which is why it is the grade under the default kinematics. A 2 km hill loses
 0.3 % of its slope. At 1 Hz the window holds 4 points at 90 km/h, 10 at 36 km/h."""
-MAX_GRADE = 0.6
 JUMP_M = 3.0
 STOP_SPLIT_S = 30.0
 DHDT_NOISE_MPS = 0.3

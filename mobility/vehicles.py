@@ -100,6 +100,7 @@ class Vehicle:
     wheel_inertia_kg_m2: float | None = None  # per wheel, for γ = N·I_w/(m·r²) (FASTSim)
     max_accel_mps2: float = 6.0  # |a| beyond this is physically impossible for the vehicle
     max_speed_mps: float | None = None
+    max_grade: float | None = None  # steepest grade (rise / run) it is rated to climb; steeper is flagged
     tracked: bool = False
     engine: Engine = field(default_factory=Engine)
     accessory: Accessory = field(default_factory=Accessory)
@@ -161,7 +162,7 @@ VEHICLE_RANGES = {
     "mass_kg": _pos(1e6, "kg"), "frontal_area_m2": _pos(100.0, "m²"), "drag_coefficient": _pos(3.0),
     "rolling_radius_m": _pos(5.0, "m"), "crr": _pos(1.0), "final_drive": _pos(100.0),
     "drivetrain_efficiency": Range(0.0, 1.0, lo_open=True), "wheel_inertia_kg_m2": Range(0.0, 1e4, "kg·m²"),
-    "max_accel_mps2": _pos(100.0, "m/s²"), "max_speed_mps": _pos(300.0, "m/s"),
+    "max_accel_mps2": _pos(100.0, "m/s²"), "max_speed_mps": _pos(300.0, "m/s"), "max_grade": _pos(10.0),
     "mass_kg_sd": Range(0.0, 1e6, "kg"), "crr_sd": Range(0.0, 1.0), "drag_coefficient_sd": Range(0.0, 3.0),
     "frontal_area_m2_sd": Range(0.0, 100.0, "m²"),
     # [[axles]] and [axles.tire]
@@ -233,7 +234,7 @@ def vehicle_from_dict(d: dict[str, Any], src: str = "<vehicle>", vid: str | None
     known = {
         "id", "name", "vehicle_type", "mass_kg", "frontal_area_m2", "drag_coefficient", "axles",
         "rolling_radius_m", "crr", "final_drive", "gears", "drivetrain_efficiency",
-        "wheel_inertia_kg_m2", "max_accel_mps2", "max_speed_mps", "tracked", "engine", "accessory",
+        "wheel_inertia_kg_m2", "max_accel_mps2", "max_speed_mps", "max_grade", "tracked", "engine", "accessory",
         "duty_bins_kw", "gps_antenna_m", "sources", "base", "notes",
         *SD_KEYS,
     }
@@ -299,6 +300,7 @@ def vehicle_from_dict(d: dict[str, Any], src: str = "<vehicle>", vid: str | None
         wheel_inertia_kg_m2=_num(src, d, "wheel_inertia_kg_m2", required=False),
         max_accel_mps2=_num(src, d, "max_accel_mps2", required=False, default=6.0),
         max_speed_mps=_num(src, d, "max_speed_mps", required=False),
+        max_grade=_num(src, d, "max_grade", required=False),
         tracked=bool(d.get("tracked", False)),
         engine=Engine(**eng),
         accessory=Accessory(**acc),

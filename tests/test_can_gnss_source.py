@@ -203,3 +203,20 @@ def test_no_gps_anywhere_is_one_sentence(tmp_path):
                         'vehicle = "generic-heavy-truck"\n')
     with pytest.raises(InputError, match=r"no NMEA 0183 log and no GNSS on the CAN bus"):
         run_mission(d)
+
+
+def test_idling_truck_drives_nowhere(tmp_path):
+    """The J1939 truck idling (CSS README: GNSS speed ≈ 0, CCVS1 wheel-based speed 0, 650 rpm at 7 %
+    torque): GNSS from CAN gives its fixes; its receiver's speed noise reaches 0.9 m/s, and the
+    grade the kinematics find there (−0.5) is beyond any road: flagged, not counted. No grade
+    power in any counted second, and next to no distance or energy."""
+    d = landing_mission(tmp_path, "idle", ["11111111_00000012_00000001.MF4", "canmod-gps.dbc"],
+                        'vehicle = "generic-heavy-truck"\n')
+    out = run_mission(d)
+    assert out["gps_fixes"].height == 115 and out["info"]["clock_method"] == "gnss"
+    p = out["power_1hz"].filter(pl.col("valid"))
+    assert p.height > 80 and p["p_grade_kw"].abs().max() == 0.0
+    s = out["mission_summary"]
+    assert s["distance_km"][0] < 0.05 and s["positive_energy_kwh"][0] < 0.05
+    assert out["info"]["n_grade_implausible"] > 0
+    assert any("grade steeper than max_grade = 0.35" in w for w in out["warnings"])
