@@ -253,7 +253,8 @@ def ingest(landing: str | Path, lake: str | Path, *, force: bool = False, progre
             summary.skipped.append(m.key)
             continue
         todo.append(m)
-    instance = instance or _instance()
+    if todo:  # a Dagster instance only when there is something to run (a no-op ingest needs none)
+        instance = instance or _instance()
     resources = build_resources(landing, lake)
     if todo:
         instance.add_dynamic_partitions(missions_partitions.name,
