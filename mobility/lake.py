@@ -24,6 +24,7 @@ fails before publishing leaves the previous good state current, whole.
 
     lake.write(table, v, m, df)                  replace the mission's rows of one table, visible at once
     lake.write(table, v, m, df, version=run_id)  stage (invisible) rows of that version
+    lake.write_chunks(table, v, m, chunks, schema[, version=...])  the same, streamed (bounded memory)
     lake.read(table, v, m)                       the current rows (FileNotFoundError if none)
     lake.read(table, v, m, version=run_id)       that version's staged rows, else the current ones
     lake.publish(v, m, run_id)                   make the staged tables of run_id current at once

@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 N = 4
 TABLES = ["gps_fixes", "rejects", "frames_1hz", "power_1hz", "duty_cycle", "exceedance",
           "mission_summary", "validation", "missions", "mission_info"]
+MUST_HAVE_ROWS = {"gps_fixes", "frames_1hz", "power_1hz", "duty_cycle", "mission_summary", "missions"}
 
 
 def _pg_bin() -> Path | None:
@@ -150,7 +151,9 @@ telemetry:
     for t in TABLES:
         a, b = lk.read_table(t), ls.read_table(t)
         assert a.height == b.height, t
-        assert sorted(set(zip(a["vehicle_id"], a["mission_id"]))) == [("veh", f"m{i}") for i in range(N)], t
+        assert b.height or t not in MUST_HAVE_ROWS, t
+        if b.height:  # (validation is empty: these missions have no CAN)
+            assert sorted(set(zip(a["vehicle_id"], a["mission_id"]))) == [("veh", f"m{i}") for i in range(N)], t
     # one current version per (table, mission); the rows of each equal the serial run's
     cur = lk.current()
     assert cur.group_by("table_name", "vehicle_id", "mission_id").len()["len"].max() == 1
