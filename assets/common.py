@@ -44,8 +44,6 @@ KEY_NUMBERS = {
     "validation": ["n", "ape_avg_positive", "rmse_kw", "r2", "avg_pos_pred_kw", "avg_pos_meas_kw"],
     "alignment": ["gps_lag_s", "gps_lag_stderr_s", "can_clock_offset_s", "can_clock_drift", "clock_residual_s",
                   "n_seconds", "n_seconds_with_fix", "n_can_seconds"],
-    "mission_info": ["gps_lag_s", "gps_lag_stderr_s", "can_clock_offset_s", "can_clock_drift", "clock_residual_s",
-                     "n_seconds", "n_seconds_with_fix", "n_can_seconds"],
     "missions": ["gps_epochs", "can_frames", "rejects"],
 }
 PREVIEW_ROWS = 5

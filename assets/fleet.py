@@ -2,12 +2,12 @@
 
 import dagster as dg
 
+from assets.mission import TABLE_ASSETS
 from resources import LakeResource
 
 
-@dg.asset(group_name="fleet", kinds={"duckdb"}, pool="catalog",
-          deps=["gps_fixes", "can_signals", "rejects", "frames_1hz", "power_1hz", "duty_cycle",
-                "exceedance", "mission_summary", "validation", "missions"])
+# deps, not inputs: the catalog is views over the lake's files, it loads no table itself
+@dg.asset(group_name="fleet", kinds={"duckdb"}, pool="catalog", deps=TABLE_ASSETS)
 def fleet_catalog(context: dg.AssetExecutionContext, lake: LakeResource):
     """``<lake>/fleet.duckdb``: a view per table over the Parquet lake and the fleet duty-cycle
     views. Rebuilt in a temp file and renamed into place; in the ``catalog`` pool (limit 1), so only

@@ -1,237 +1,239 @@
-"""Per-mission assets (partitioned by ``<vehicle_id>.<mission_id>``)."""
+"""Per-mission assets (partitioned by ``<vehicle_id>.<mission_id>``).
+
+Every lake table is an asset. Steps that make several tables at once are multi-assets: ``gps``
+(gps_fixes, rejects_nmea, gps_meta), ``can`` (can_signals, can_inputs, can_meta, rejects_can),
+``frames`` (frames_1hz, alignment) and ``mission_aggregates`` (duty_cycle, exceedance,
+mission_summary, validation). Each step takes its upstream tables as parameters and returns its
+tables; the IO manager (``resources.io_manager.LakeIOManager``) stores and loads them through the
+lake, so the lineage shown is the data flow. A step calls one function of ``mobility.pipeline`` and
+adds metadata; the mission's files and config come from ``LandingResource.mission_input`` (read
+once per run). Checks run before the outputs are yielded (``assets.common.checked``): a blocking
+check that fails stores nothing of the step; bad input fails the step with its one sentence
+(``assets.common.one_sentence_errors``).
+"""
 
 import dagster as dg
 import polars as pl
 
 from assets.common import (
+    checked,
     ids,
+    mission_check_spec,
     missions_partitions,
+    one_sentence_errors,
     schema_check,
     schema_check_spec,
     table_asset_metadata,
     table_description,
     table_metadata,
 )
-from mobility import pipeline, schemas
-from mobility.clock import Alignment
-from mobility.config import load_mission
-from mobility.frames import fix_expr
+from mobility import pipeline
+from mobility.fixes import fix_expr
 from mobility.plots import exceedance_png, md_image, power_png
 from resources import LakeResource, LandingResource
+from resources.io_manager import WrittenTable
 
 GROUP = "mission"
+KINDS = {"polars", "parquet"}
+
+
+def _out(table: str) -> dg.AssetOut:
+    return dg.AssetOut(description=table_description(table), metadata=table_asset_metadata(table),
+                       group_name=GROUP, kinds=KINDS)
+
+
+def _asset_kw(table: str, *checks: dg.AssetCheckSpec) -> dict:
+    return dict(name=table, description=table_description(table), metadata=table_asset_metadata(table),
+                partitions_def=missions_partitions, group_name=GROUP, kinds=KINDS,
+                check_specs=[schema_check_spec(table), *checks])
 
 
 def _float_or_none(x):
     return None if x is None else float(x)
 
 
-def _cfg(landing: LandingResource, v: str, m: str):
-    mission = landing.mission(v, m)
-    return mission, load_mission(mission.path / "mission.toml")
+def _by_reason(df: pl.DataFrame, n: int = 50) -> dict:
+    r = df.group_by("reason").len().sort(["len", "reason"], descending=[True, False]).head(n)
+    return dict(zip(r["reason"], r["len"]))
 
 
-@dg.asset(description=table_description("gps_fixes"), metadata=table_asset_metadata("gps_fixes"),
-          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
-          check_specs=[schema_check_spec("gps_fixes"),
-                       dg.AssetCheckSpec("has_valid_fix", asset="gps_fixes", blocking=True,
-                                         description="the mission has at least one valid fix (GGA quality > 0, or RMC status A)")])
-def gps_fixes(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
-    """Every receiver epoch of the mission's NMEA 0183 logs (CONTRACT §4 ``gps_fixes``)."""
-    v, m = ids(context)
-    mission, cfg = _cfg(landing, v, m)
-    gps = pipeline.stage_gps(mission, cfg)
-    lk = lake.lake()
-    path = lk.write("gps_fixes", v, m, gps.fixes)
-    lk.write("rejects_nmea", v, m, gps.rejects)
-    lk.write("gps_meta", v, m, pipeline.gps_meta_row(gps))
-    for w in gps.stats.get("warnings", []):
+def _log_warnings(context, warnings) -> None:
+    for w in warnings or []:
         context.log.warning(w)
-    n_valid = gps.fixes.filter(fix_expr(gps.fixes)).height
+
+
+GPS_TABLES = ("gps_fixes", "rejects_nmea", "gps_meta")
+
+
+@dg.multi_asset(
+    name="gps",
+    outs={t: _out(t) for t in GPS_TABLES},
+    partitions_def=missions_partitions,
+    check_specs=[*(schema_check_spec(t) for t in GPS_TABLES),
+                 mission_check_spec("has_valid_fix", "gps_fixes", "the mission has at least one fix usable "
+                                    "for power (mobility.fixes: GGA quality 1-5, not status V)")],
+)
+@one_sentence_errors
+def gps(context: dg.AssetExecutionContext, landing: LandingResource):
+    """Read the mission's NMEA 0183 logs (or the GNSS on its CAN bus): receiver epochs, the lines
+    not used, where the fixes came from and the readers' warnings."""
+    v, m = ids(context)
+    mi = landing.mission_input(v, m)
+    res = pipeline.stage_gps(mi.mission, mi.config)
+    _log_warnings(context, res.stats.get("warnings"))
+    meta = pipeline.gps_meta_row(res)
+    n_valid = res.fixes.filter(fix_expr(res.fixes)).height
     span = None
-    if gps.fixes.height:
-        span = (gps.fixes["utc"].max() - gps.fixes["utc"].min()).total_seconds()
-    reasons = gps.rejects.group_by("reason").len().sort("len", descending=True)
-    return dg.MaterializeResult(
-        metadata=table_metadata(gps.fixes, path, rejects=gps.rejects.height, valid_fixes=n_valid,
-                                span_s=span, rate_hz=gps.stats.get("rate_hz"),
-                                rejects_by_reason=dict(zip(reasons["reason"], reasons["len"]))),
-        check_results=[
-            schema_check("gps_fixes", gps.fixes),
-            dg.AssetCheckResult(check_name="has_valid_fix", asset_key="gps_fixes", passed=n_valid > 0,
-                                metadata={"valid_fixes": n_valid}),
-        ],
-    )
+    if res.fixes.height:
+        span = (res.fixes["utc"].max() - res.fixes["utc"].min()).total_seconds()
+    outputs = [
+        dg.Output(res.fixes, "gps_fixes", metadata=table_metadata(
+            res.fixes, table="gps_fixes", rejects=res.rejects.height, valid_fixes=n_valid, span_s=span,
+            rate_hz=res.stats.get("rate_hz"))),
+        dg.Output(res.rejects, "rejects_nmea", metadata=table_metadata(
+            res.rejects, table="rejects_nmea", by_reason=_by_reason(res.rejects))),
+        dg.Output(meta, "gps_meta", metadata=table_metadata(meta, table="gps_meta")),
+    ]
+    results = [schema_check("gps_fixes", res.fixes), schema_check("rejects_nmea", res.rejects),
+               schema_check("gps_meta", meta),
+               dg.AssetCheckResult(check_name="has_valid_fix", asset_key="gps_fixes", passed=n_valid > 0,
+                                   description=f"{n_valid} fixes usable for power",
+                                   metadata={"valid_fixes": n_valid})]
+    yield from checked(outputs, results)
 
 
-@dg.asset(description=table_description("can_signals"), metadata=table_asset_metadata("can_signals"),
-          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
-          check_specs=[schema_check_spec("can_signals")])
-def can_signals(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
-    """Decoded CAN signal samples (CONTRACT §4 ``can_signals``); empty for a mission without CAN."""
+CAN_TABLES = ("can_signals", "can_inputs", "can_meta", "rejects_can")
+
+
+@dg.multi_asset(
+    name="can",
+    outs={t: _out(t) for t in CAN_TABLES},
+    partitions_def=missions_partitions,
+    check_specs=[schema_check_spec(t) for t in CAN_TABLES],
+)
+@one_sentence_errors
+def can(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
+    """Read and decode the mission's CAN logs (all empty for a mission without CAN)."""
     v, m = ids(context)
-    mission, cfg = _cfg(landing, v, m)
-    lk = lake.lake()
-    head: list[pl.DataFrame] = []
-
-    def write_signals(chunks):  # the long table goes to the lake chunk by chunk (bounded memory)
-        def peek(chunks):
-            for c in chunks:
-                if not head:
-                    head.append(c.head(5))
-                yield c
-        return lk.write_chunks("can_signals", v, m, peek(chunks), schemas.CAN_SIGNALS)
-
-    can = pipeline.stage_can(mission, cfg, write_signals=write_signals)
-    path = lk.path("can_signals", v, m)
-    sample = head[0] if head else can.signals
-    lk.write("rejects_can", v, m, can.rejects)
-    lk.write("can_inputs", v, m, can.inputs if can.inputs is not None else
-             pl.DataFrame(schema={"t_log_s": pl.Float64, "input": pl.String, "value": pl.Float64}))
-    lk.write("can_gnss", v, m, can.gnss_pairs if can.gnss_pairs is not None else
-             pl.DataFrame(schema={"t_log_s": pl.Float64, "gnss_utc_s": pl.Float64}))
-    lk.write("can_meta", v, m, pl.DataFrame({"frames": [can.n_frames],
-                                             "start_utc": pl.Series([can.start_utc], dtype=schemas.UTC),
-                                             "warnings": pl.Series([can.stats.get("warnings", [])],
-                                                                   dtype=pl.List(pl.String))}))
-    for w in can.stats.get("warnings", []):
-        context.log.warning(w)
-    md = table_metadata(sample, path, frames=can.n_frames, rejects=can.rejects.height, stats=can.stats)
-    md["dagster/row_count"] = dg.MetadataValue.int(int(can.stats.get("n_signals", 0)))
-    return dg.MaterializeResult(metadata=md, check_results=[schema_check("can_signals", sample)])
+    mi = landing.mission_input(v, m)
+    # can_signals is too long to hold: the stage streams it into the lake chunk by chunk
+    signals = lake.chunk_writer("can_signals", v, m)
+    res = pipeline.stage_can(mi.mission, mi.config, write_signals=signals)
+    _log_warnings(context, res.stats.get("warnings"))
+    tables = {"can_signals": signals.written, "can_inputs": pipeline.can_inputs_table(res),
+              "can_meta": pipeline.can_meta_row(res), "rejects_can": res.rejects}
+    extra = {"can_signals": {"n_frames": res.n_frames, "rejects": res.rejects.height, "stats": res.stats},
+             "rejects_can": {"by_reason": _by_reason(res.rejects)}}
+    # can_signals was streamed: its preview and schema check use its first rows
+    shown = {t: (x.head if isinstance(x, WrittenTable) else x) for t, x in tables.items()}
+    outputs = [dg.Output(tables[t], t, metadata=table_metadata(shown[t], table=t, **extra.get(t, {})))
+               for t in CAN_TABLES]
+    yield from checked(outputs, [schema_check(t, shown[t]) for t in CAN_TABLES])
 
 
-@dg.asset(description=table_description("rejects"), metadata=table_asset_metadata("rejects"),
-          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
-          deps=[gps_fixes, can_signals], check_specs=[schema_check_spec("rejects")])
-def rejects(context: dg.AssetExecutionContext, lake: LakeResource):
-    """Every input line or frame not used, with the reason (NMEA and CAN together)."""
+@dg.asset(**_asset_kw("rejects"))
+@one_sentence_errors
+def rejects(context: dg.AssetExecutionContext, rejects_nmea: pl.DataFrame, rejects_can: pl.DataFrame):
+    """NMEA and CAN rejects in one table."""
+    df = pipeline.combine_rejects(rejects_nmea, rejects_can)
+    yield from checked([dg.Output(df, metadata=table_metadata(df, table="rejects", by_reason=_by_reason(df)))],
+                       [schema_check("rejects", df)])
+
+
+@dg.multi_asset(
+    name="frames",
+    outs={"frames_1hz": _out("frames_1hz"), "alignment": _out("alignment")},
+    partitions_def=missions_partitions,
+    check_specs=[schema_check_spec("frames_1hz"), schema_check_spec("alignment")],
+)
+@one_sentence_errors
+def frames(context: dg.AssetExecutionContext, landing: LandingResource, gps_fixes: pl.DataFrame,
+           can_inputs: pl.DataFrame, can_meta: pl.DataFrame):
+    """GPS and CAN on one 1 Hz UTC grid, with the clock and the lag found."""
     v, m = ids(context)
-    lk = lake.lake()
-    df = pipeline.combine_rejects(lk.read("rejects_nmea", v, m), lk.read("rejects_can", v, m))
-    path = lk.write("rejects", v, m, df)
-    reasons = df.group_by("reason").len().sort("len", descending=True)
-    return dg.MaterializeResult(
-        metadata=table_metadata(df, path, by_reason=dict(zip(reasons["reason"].head(50), reasons["len"].head(50)))),
-        check_results=[schema_check("rejects", df)],
-    )
+    cfg = landing.mission_input(v, m).config
+    can_stage = pipeline.can_from_tables(can_inputs, can_meta)
+    fr = pipeline.stage_frames(pipeline.GpsStage(gps_fixes, pl.DataFrame(), {}), cfg, can_stage)
+    _log_warnings(context, fr.info.get("warnings"))
+    al = pipeline.alignment_table(fr)
+    info = {k: (x if isinstance(x, int | float | str | bool) or x is None else str(x)) for k, x in fr.info.items()}
+    outputs = [
+        dg.Output(fr.frames, "frames_1hz", metadata=table_metadata(fr.frames, table="frames_1hz", info=info)),
+        dg.Output(al, "alignment", metadata=table_metadata(al, table="alignment")),
+    ]
+    yield from checked(outputs, [schema_check("frames_1hz", fr.frames), schema_check("alignment", al)])
 
 
-def _read(lk, table, v, m) -> pl.DataFrame:
-    df = lk.read(table, v, m)
-    return df.drop([c for c in ("vehicle_id", "mission_id") if c in df.columns])
-
-
-@dg.asset(description=table_description("frames_1hz"), metadata=table_asset_metadata("frames_1hz"),
-          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
-          deps=[gps_fixes, can_signals], check_specs=[schema_check_spec("frames_1hz")])
-def frames_1hz(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
-    """GPS kinematics and CAN channels on one 1 Hz UTC grid, with the clock and lag found."""
+@dg.asset(**_asset_kw("power_1hz"))
+@one_sentence_errors
+def power_1hz(context: dg.AssetExecutionContext, landing: LandingResource, frames_1hz: pl.DataFrame):
+    """Power at the driven wheels per second, term by term, and the drive-wheel power from CAN."""
     v, m = ids(context)
-    _, cfg = _cfg(landing, v, m)
-    lk = lake.lake()
-    fixes = _read(lk, "gps_fixes", v, m)
-    inputs = _read(lk, "can_inputs", v, m)
-    gnss = _read(lk, "can_gnss", v, m)
-    meta = _read(lk, "can_meta", v, m)
-    can = None
-    if inputs.height:
-        can = pipeline.CanStage(pl.DataFrame(), pl.DataFrame(), inputs, gnss if gnss.height else None,
-                                {"n_frames": int(meta["frames"][0])}, meta["start_utc"][0])
-    fr = pipeline.stage_frames(pipeline.GpsStage(fixes, pl.DataFrame(), {}), cfg, can)
-    path = lk.write("frames_1hz", v, m, fr.frames)
-    lk.write("mission_info", v, m, pipeline.info_table(fr.info))
-    for w in fr.info.get("warnings", []):
-        context.log.warning(w)
-    return dg.MaterializeResult(
-        metadata=table_metadata(fr.frames, path, info={k: (x if isinstance(x, int | float | str | bool) or x is None else str(x))
-                                                        for k, x in fr.info.items()}),
-        check_results=[schema_check("frames_1hz", fr.frames)],
-    )
-
-
-@dg.asset(description=table_description("power_1hz"), metadata=table_asset_metadata("power_1hz"),
-          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
-          deps=[frames_1hz], check_specs=[schema_check_spec("power_1hz")])
-def power_1hz(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
-    """Power at the driven wheels per second, term by term, and the drivewheel power from CAN."""
-    v, m = ids(context)
-    mission, cfg = _cfg(landing, v, m)
-    lk = lake.lake()
-    frames = _read(lk, "frames_1hz", v, m)
-    power = pipeline.stage_power(frames, cfg, pipeline.load_terrain_for(mission))
-    path = lk.write("power_1hz", v, m, power)
+    mi = landing.mission_input(v, m)
+    power = pipeline.stage_power(frames_1hz, mi.config, pipeline.load_terrain_for(mi.mission))
     pos = power.filter(pl.col("p_mobility_kw") > 0)["p_mobility_kw"]
-    md = table_metadata(power, path, avg_positive_kw=float(pos.mean()) if len(pos) else None,
+    md = table_metadata(power, table="power_1hz", avg_positive_kw=float(pos.mean()) if len(pos) else None,
                         max_kw=_float_or_none(power["p_mobility_kw"].max()) if power.height else None)
     try:  # a plot is a convenience: never fail the asset over it
         md["plot"] = dg.MetadataValue.md(md_image(power_png(power), "power by term"))
     except Exception as e:  # noqa: BLE001
         context.log.warning(f"power plot not made: {e}")
-    return dg.MaterializeResult(
-        metadata=md,
-        check_results=[schema_check("power_1hz", power)],
-    )
+    yield from checked([dg.Output(power, metadata=md)], [schema_check("power_1hz", power)])
 
 
 AGG_TABLES = ("duty_cycle", "exceedance", "mission_summary", "validation")
 
 
 @dg.multi_asset(
-    specs=[dg.AssetSpec(t, deps=[frames_1hz, power_1hz], group_name=GROUP, kinds={"polars", "parquet"},
-                        description=table_description(t), metadata=table_asset_metadata(t))
-           for t in AGG_TABLES],
+    name="mission_aggregates",
+    outs={t: _out(t) for t in AGG_TABLES},
     partitions_def=missions_partitions,
     check_specs=[schema_check_spec(t) for t in AGG_TABLES],
+    # the alignment (lag, clock, the smoother's hyper-parameters) feeds the summary and the duty
+    # cycle's intervals; the exceedance curve and the validation read frames and power only
+    internal_asset_deps={t: {dg.AssetKey("frames_1hz"), dg.AssetKey("power_1hz")}
+                         | ({dg.AssetKey("alignment")} if t in ("duty_cycle", "mission_summary") else set())
+                         for t in AGG_TABLES},
 )
-def mission_aggregates(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
+@one_sentence_errors
+def mission_aggregates(context: dg.AssetExecutionContext, landing: LandingResource, frames_1hz: pl.DataFrame,
+                       power_1hz: pl.DataFrame, alignment: pipeline.AlignmentRow):
     """Duty cycle, exceedance curve, mission summary and validation statistics of one mission."""
     v, m = ids(context)
-    _, cfg = _cfg(landing, v, m)
-    lk = lake.lake()
-    frames = _read(lk, "frames_1hz", v, m)
-    power = _read(lk, "power_1hz", v, m)
-    info = pipeline.info_from_table(_read(lk, "mission_info", v, m))
-    aggs = pipeline.stage_aggregates(frames, power, cfg, Alignment.from_dict(info) if info else None, info)
+    cfg = landing.mission_input(v, m).config
+    aggs = pipeline.stage_aggregates(frames_1hz, power_1hz, cfg, alignment.record, alignment.facts)
+    outputs = []
     for t in AGG_TABLES:
-        path = lk.write(t, v, m, aggs[t])
-        md = table_metadata(aggs[t], path)
+        md = table_metadata(aggs[t], table=t)
         if t == "exceedance" and aggs[t].height:
             try:
                 md["plot"] = dg.MetadataValue.md(md_image(exceedance_png({m: aggs[t]}), "exceedance"))
             except Exception as e:  # noqa: BLE001
                 context.log.warning(f"exceedance plot not made: {e}")
-        yield dg.MaterializeResult(asset_key=t, metadata=md,
-                                   check_results=[schema_check(t, aggs[t])])
+        outputs.append(dg.Output(aggs[t], t, metadata=md))
+    yield from checked(outputs, [schema_check(t, aggs[t]) for t in AGG_TABLES])
 
 
-@dg.asset(description=table_description("missions"), metadata=table_asset_metadata("missions"),
-          partitions_def=missions_partitions, group_name=GROUP, kinds={"polars", "parquet"},
-          deps=[gps_fixes, can_signals, rejects, frames_1hz], check_specs=[schema_check_spec("missions")])
-def missions(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
-    """The raw-file registry: one row per mission with its files (kind, bytes, SHA-256) and counts."""
+@dg.asset(**_asset_kw("missions"))
+@one_sentence_errors
+def missions(context: dg.AssetExecutionContext, landing: LandingResource, gps_fixes: pl.DataFrame,
+             gps_meta: pl.DataFrame, can_meta: pl.DataFrame, rejects: pl.DataFrame,
+             alignment: pipeline.AlignmentRow):
+    """The raw-file registry row of the mission: its files (kind, bytes, SHA-256), counts and every
+    stage's warnings; written once the frames are made (it reads ``alignment``)."""
     v, m = ids(context)
-    mission = landing.mission(v, m, hash=True)
-    cfg = load_mission(mission.path / "mission.toml")
-    lk = lake.lake()
-    fixes = _read(lk, "gps_fixes", v, m)
-    meta = _read(lk, "can_meta", v, m)
-    rej = _read(lk, "rejects", v, m)
-    gps_meta = _read(lk, "gps_meta", v, m)
-    info = pipeline.info_from_table(_read(lk, "mission_info", v, m))
-
-    def listed(df):
-        return {"warnings": df["warnings"][0].to_list()} if df.height and "warnings" in df.columns \
-            and df["warnings"][0] is not None else {}
-
-    row = pipeline.missions_row(mission, cfg, fixes=fixes,
-                                can_frames=int(meta["frames"][0]) if meta.height else 0,
-                                rejects=rej.height,
-                                warnings=pipeline.mission_warnings(listed(gps_meta), listed(meta), info))
-    path = lk.write("missions", v, m, row)
-    return dg.MaterializeResult(metadata=table_metadata(row, path, fingerprint=mission.fingerprint,
-                                                        files=len(mission.files)),
-                                check_results=[schema_check("missions", row)])
+    mi = landing.mission_input(v, m)
+    mission = mi.hashed()
+    warnings = pipeline.mission_warnings(pipeline.listed_warnings(gps_meta), pipeline.listed_warnings(can_meta),
+                                         alignment.facts)
+    row = pipeline.missions_row(mission, mi.config, fixes=gps_fixes,
+                                can_frames=int(can_meta["frames"][0]) if can_meta.height else 0,
+                                rejects=rejects.height, warnings=warnings)
+    yield from checked([dg.Output(row, metadata=table_metadata(row, table="missions", fingerprint=mission.fingerprint,
+                                                               files=len(mission.files)))],
+                       [schema_check("missions", row)])
 
 
-MISSION_ASSETS = [gps_fixes, can_signals, rejects, frames_1hz, power_1hz, mission_aggregates, missions]
+MISSION_ASSETS = [gps, can, rejects, frames, power_1hz, mission_aggregates, missions]
+TABLE_ASSETS = [*GPS_TABLES, *CAN_TABLES, "rejects", "frames_1hz", "alignment", "power_1hz", *AGG_TABLES,
+                "missions"]

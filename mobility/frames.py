@@ -852,7 +852,7 @@ def smoothed_kinematics(g: SecondGrid, speeds: GpsSpeeds, speed_source: np.ndarr
 
 
 def kin_info(kin) -> dict:
-    """The smoother's fitted hyper-parameters as ``kin_*`` facts (mission_info), from which later
+    """The smoother's fitted hyper-parameters as ``kin_*`` facts (the alignment table), from which later
     stages regenerate its posterior (mobility.uncertainty)."""
     from mobility.kinematics import params_to_info
 
@@ -913,7 +913,7 @@ class AlignedFrames:
     """What :func:`build_frames` returns. ``frames``: the ``frames_1hz`` table; ``alignment``: the
     clock and lag decision (:class:`mobility.clock.Alignment`), what the later stages use; ``info``:
     every fact of the stage as a plain dict (receivers, grid, height, ``alignment.as_dict()``,
-    counts) for metadata and the ``mission_info`` table."""
+    counts) for metadata and the ``alignment`` table (``mobility.pipeline.alignment_table``)."""
 
     frames: pl.DataFrame
     alignment: Alignment

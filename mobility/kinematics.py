@@ -637,7 +637,7 @@ PARAM_KEYS = ("sigma_a", "tau_a", "sigma_v", "sigma_h", "q_drift", "q_grade")
 
 
 def params_to_info(p: dict) -> dict:
-    """The fitted hyper-parameters as flat ``kin_*`` entries of the frames' info (mission_info)."""
+    """The fitted hyper-parameters as flat ``kin_*`` entries of the frames' info (the alignment table)."""
     return {f"kin_{k}": v for k, v in p.items() if isinstance(v, int | float | str | bool)}
 
 

@@ -3,13 +3,22 @@
 ``run_mission(path)`` chains every stage in memory and returns every table of a mission (used
 from Python, by tests, and by the proving ground). Stages:
 
-1. ``register``: mission.toml + every file's kind, size, SHA-256 (the raw-file registry).
-2. ``stage_gps``: NMEA files -> ``gps_fixes`` + NMEA rejects.
-3. ``stage_can``: CAN logs + DBCs -> ``can_signals`` + model inputs + CAN rejects.
-4. ``stage_frames``: -> ``frames_1hz`` and the alignment info (clock, lag).
+1. ``register`` / ``mission_input``: mission.toml + every file's kind, size (and SHA-256: the
+   raw-file registry). ``mission_input`` caches it per folder, keyed by the files' paths, sizes and
+   modification times, so the stages of one run parse and sniff a mission once.
+2. ``stage_gps``: NMEA files (or the GNSS on the CAN bus) -> ``gps_fixes`` + ``rejects_nmea``;
+   ``gps_meta_row`` gives ``gps_meta`` (source, warnings).
+3. ``stage_can``: CAN logs + DBCs -> ``can_signals`` + model inputs + ``rejects_can``;
+   ``can_inputs_table`` (model and clock inputs) / ``can_meta_row`` give the stage's other tables.
+4. ``stage_frames``: -> ``frames_1hz`` and the :class:`mobility.clock.Alignment` (clock, lag);
+   ``alignment_table`` gives the ``alignment`` table (the record plus the frames stage's facts).
 5. ``stage_power``: -> ``power_1hz``.
 6. ``stage_aggregates``: -> ``duty_cycle``, ``exceedance``, ``mission_summary``, ``validation``.
 7. ``missions_row``: the ``missions`` table row.
+
+Tables crossing from one stage to the next are the lake tables themselves (docs/SCHEMA.md), so
+the Dagster assets pass them through the lake without side tables; ``can_from_tables`` and
+``AlignmentRow.from_dict`` turn them back into what the next stage takes.
 
 ``source_file`` columns hold paths relative to the mission folder, so a mission ingested from
 another landing path gives identical tables.
@@ -17,9 +26,8 @@ another landing path gives identical tables.
 from __future__ import annotations
 
 import datetime as dt
-import json
-import math
 import os
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -223,8 +231,9 @@ def stage_power(frames: pl.DataFrame, cfg: MissionConfig, terrain=None) -> pl.Da
 
 def stage_aggregates(frames: pl.DataFrame, power: pl.DataFrame, cfg: MissionConfig,
                      alignment: Alignment | None, info: dict | None = None) -> dict[str, pl.DataFrame]:
-    """The per-mission aggregates. ``info`` (the frames stage's facts, ``mission_info``) carries the
-    kinematics smoother's hyper-parameters, from which the totals' σ are drawn (issue 16)."""
+    """The per-mission aggregates. ``info`` (the frames stage's facts: ``AlignedFrames.info``, or the
+    ``alignment`` table's row) carries the kinematics smoother's hyper-parameters, from which the
+    totals' σ are drawn (issue 16)."""
     from mobility.duty import duty_cycle, exceedance, mission_summary
     from mobility.stats import validation
     from mobility.uncertainty import mission_uncertainty
@@ -249,25 +258,162 @@ def combine_rejects(*parts: pl.DataFrame) -> pl.DataFrame:
     return schemas.conform(df, schemas.REJECTS, "rejects").select(list(schemas.REJECTS))
 
 
-def info_table(info: dict) -> pl.DataFrame:
-    """The alignment info as a one-row table (scalars as columns, everything as JSON too)."""
-    def clean(v):
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dt.datetime | dt.date):
-            return v.isoformat()
-        return v
+# --------------------------------------------------------------------------- one mission's input
+@dataclass
+class MissionInput:
+    """A mission folder as the stages read it: the files with their kinds and sizes (``mission``)
+    and the parsed ``mission.toml`` (``config``). ``hashed()``: the same files with their SHA-256
+    (the ``missions`` registry), computed once on first use."""
 
-    flat = {k: clean(v) for k, v in info.items() if isinstance(v, int | float | str | bool) or v is None}
-    row = {k: [v] for k, v in flat.items()}
-    row["info_json"] = [json.dumps({k: clean(v) for k, v in info.items()}, default=str, sort_keys=True)]
-    return pl.DataFrame(row)
+    mission: Mission
+    config: MissionConfig
+    _hashed: Mission | None = None
+
+    def hashed(self) -> Mission:
+        if self._hashed is None:  # the kinds are known: only the digests are computed
+            import dataclasses
+
+            from mobility.landing import sha256_file
+
+            m = self.mission
+            files = [f if f.sha256 else dataclasses.replace(f, sha256=sha256_file(m.path / f.path)) for f in m.files]
+            self._hashed = dataclasses.replace(m, files=files)
+        return self._hashed
 
 
-def info_from_table(df: pl.DataFrame) -> dict:
-    if df.height == 0:
-        return {}
-    return json.loads(df["info_json"][0])
+MISSION_CACHE_SIZE = 64
+_mission_cache: OrderedDict = OrderedDict()
+
+
+def folder_signature(path: Path) -> tuple:
+    """(relative path, size, mtime_ns) of every non-hidden file under ``path``: what a cached
+    mission is keyed by (it changes when any file is added, removed, rewritten or touched)."""
+    out = []
+    for root, dirs, names in os.walk(path):
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        for name in sorted(names):
+            if name.startswith("."):
+                continue
+            p = os.path.join(root, name)
+            try:
+                st = os.stat(p)
+            except OSError:  # a dangling link: part of the key by name only
+                out.append((os.path.relpath(p, path), -1, -1))
+                continue
+            out.append((os.path.relpath(p, path), st.st_size, st.st_mtime_ns))
+    return tuple(out)
+
+
+def mission_input(landing: str | Path, vehicle_id: str, mission_id: str) -> MissionInput:
+    """The mission ``<landing>/<vehicle_id>/<mission_id>`` scanned (kinds, sizes) and its
+    mission.toml parsed, once per process while its files do not change (LRU of
+    ``MISSION_CACHE_SIZE`` missions). Raises ``InputError`` as ``find_mission`` / ``load_mission``."""
+    from mobility.landing import find_mission
+
+    key = (str(Path(landing).resolve()), vehicle_id, mission_id)
+    folder = Path(key[0]) / vehicle_id / mission_id
+    sig = folder_signature(folder) if folder.is_dir() else None
+    hit = _mission_cache.get(key)
+    if hit is not None and sig is not None and hit[0] == sig:
+        _mission_cache.move_to_end(key)
+        return hit[1]
+    mission = find_mission(landing, vehicle_id, mission_id, hash=False)
+    mi = MissionInput(mission, load_mission(mission.path / "mission.toml"))
+    if sig is not None:
+        _mission_cache[key] = (sig, mi)
+        _mission_cache.move_to_end(key)
+        while len(_mission_cache) > MISSION_CACHE_SIZE:
+            _mission_cache.popitem(last=False)
+    return mi
+
+
+# ------------------------------------------------------------------- the CAN stage's other tables
+GNSS_INPUT = "gnss_utc_s"
+CLOCK_INPUTS = (GNSS_INPUT,)
+
+
+def can_inputs_table(can: CanStage) -> pl.DataFrame:
+    """The ``can_inputs`` table: the model inputs, then the logger's own GNSS time for the clock
+    (input ``gnss_utc_s``, value = Unix seconds at t_log_s; the pairs ``gnss_time_pairs`` found)."""
+    parts = [can.inputs if can.inputs is not None else schemas.empty(schemas.CAN_INPUTS)]
+    if can.gnss_pairs is not None and can.gnss_pairs.height:
+        parts.append(can.gnss_pairs.select(pl.col("t_log_s").cast(pl.Float64), pl.lit(GNSS_INPUT).alias("input"),
+                                           pl.col("gnss_utc_s").cast(pl.Float64).alias("value")))
+    df = pl.concat([schemas.conform(p, schemas.CAN_INPUTS, "can_inputs") for p in parts], how="vertical")
+    return df.select(list(schemas.CAN_INPUTS))
+
+
+def can_meta_row(can: CanStage) -> pl.DataFrame:
+    """The ``can_meta`` row of a CAN stage: frames read, the log header's start time, warnings."""
+    return pl.DataFrame({"frames": pl.Series([can.n_frames], dtype=pl.Int64),
+                         "start_utc": pl.Series([can.start_utc], dtype=schemas.UTC),
+                         "warnings": pl.Series([list(can.stats.get("warnings", []))], dtype=pl.List(pl.String))})
+
+
+def can_from_tables(can_inputs: pl.DataFrame, can_meta: pl.DataFrame) -> CanStage | None:
+    """What the frames stage takes from CAN, from the ``can_inputs`` and ``can_meta`` tables: the
+    model inputs, the GNSS time pairs (t_log_s, gnss_utc_s) and the header start time; None
+    without model inputs (as for a mission without CAN)."""
+    is_clock = pl.col("input").is_in(list(CLOCK_INPUTS))
+    model = can_inputs.filter(~is_clock)
+    if model.height == 0:
+        return None
+    g = can_inputs.filter(pl.col("input") == GNSS_INPUT)
+    pairs = g.select("t_log_s", pl.col("value").alias("gnss_utc_s")) if g.height else None
+    start = can_meta["start_utc"][0] if can_meta.height else None
+    frames = int(can_meta["frames"][0]) if can_meta.height else 0
+    return CanStage(schemas.empty(schemas.CAN_SIGNALS), schemas.empty(schemas.REJECTS), model, pairs,
+                    {"n_frames": frames}, start)
+
+
+def listed_warnings(df: pl.DataFrame) -> dict:
+    """``{"warnings": [...]}`` of a one-row table with a ``warnings`` list column (for
+    :func:`mission_warnings`), ``{}`` without one."""
+    if df.height and "warnings" in df.columns and df["warnings"][0] is not None:
+        return {"warnings": df["warnings"][0].to_list()}
+    return {}
+
+
+# ------------------------------------------------------------------------ the frames stage's facts
+@dataclass(frozen=True)
+class AlignmentRow:
+    """The ``alignment`` table's row as the later stages read it: ``record``, the
+    :class:`mobility.clock.Alignment` (lag, clock), and ``facts``, every column of the row (the
+    kinematics smoother's ``kin_*`` hyper-parameters among them, for ``stage_aggregates``)."""
+
+    record: Alignment
+    facts: dict
+
+    @classmethod
+    def from_dict(cls, row: dict) -> AlignmentRow:
+        return cls(Alignment.from_dict(row), dict(row))
+
+
+def alignment_table(fr) -> pl.DataFrame:
+    """The ``alignment`` table of a ``build_frames`` result (``AlignedFrames``) in one row: the
+    :class:`mobility.clock.Alignment` record (``Alignment.to_row``), then every scalar fact of the
+    frames stage's ``info`` (reduction, UTM zone, height used, counts, the kinematics smoother's
+    ``kin_*`` hyper-parameters, notes...), the receiver lists as List columns and the moving
+    thresholds as two columns. Columns documented in ``mobility.schemas`` get their dtype; a fact
+    nobody documented yet still lands (and the schema check warns)."""
+    info = fr.info
+    row = fr.alignment.to_row()
+    spec = schemas.SPECS["alignment"].all_dtypes
+    facts: dict = {}
+    for k, v in info.items():
+        if k in row.columns or k == "clock_details":
+            continue
+        if k == "moving_thresholds_mps":
+            facts["moving_on_mps"], facts["moving_off_mps"] = (list(v) + [None, None])[:2] if v else (None, None)
+        elif isinstance(v, list | tuple):
+            facts[k] = [[str(x) for x in v]]
+        elif v is None or isinstance(v, int | float | str | bool):
+            facts[k] = v
+    cols = [pl.Series(k, v if isinstance(v, list) else [v], dtype=spec.get(k)) for k, v in facts.items()]
+    out = pl.concat([row, pl.DataFrame(cols)], how="horizontal") if cols else row
+    order = [c for c in spec if c in out.columns] + [c for c in out.columns if c not in spec]
+    # an undefined number (e.g. the rate of a one-epoch log) is NULL, never NaN
+    return out.select(order).with_columns(pl.col(c).fill_nan(None) for c, t in out.schema.items() if t.is_float())
 
 
 FILES_DTYPE = schemas.FILES_DTYPE
@@ -311,9 +457,10 @@ def missions_row(mission: Mission, cfg: MissionConfig | None, *, fixes: pl.DataF
 
 def run_mission(path: str | Path, vehicle_id: str | None = None,
                 mission_id: str | None = None) -> dict[str, Any]:
-    """Every table of one mission, computed in memory (nothing written). Keys: the table names of
-    CONTRACT §4 plus ``can_inputs``, ``mission_info``, ``alignment`` (:class:`mobility.clock.Alignment`),
-    ``info`` (every fact of the frames stage, a plain dict) and ``warnings`` (every stage's)."""
+    """Every table of one mission, computed in memory (nothing written): a key per lake table
+    (docs/SCHEMA.md), plus ``alignment_record`` (:class:`mobility.clock.Alignment`), ``info`` (every
+    fact of the frames stage, a plain dict), ``warnings`` (every stage's), ``config`` and
+    ``mission``."""
     mission, cfg = register(path, vehicle_id, mission_id)
     gps = stage_gps(mission, cfg)
     can = stage_can(mission, cfg)
@@ -323,15 +470,19 @@ def run_mission(path: str | Path, vehicle_id: str | None = None,
     rejects = combine_rejects(gps.rejects, can.rejects)
     out: dict[str, Any] = {
         "gps_fixes": gps.fixes,
+        "rejects_nmea": gps.rejects,
+        "gps_meta": gps_meta_row(gps),
         "can_signals": can.signals,
-        "can_inputs": can.inputs,
+        "can_inputs": can_inputs_table(can),
+        "can_meta": can_meta_row(can),
+        "rejects_can": can.rejects,
         "rejects": rejects,
         "frames_1hz": fr.frames,
+        "alignment": alignment_table(fr),
         "power_1hz": power,
         **aggs,
         "info": fr.info,
-        "alignment": fr.alignment,
-        "mission_info": info_table(fr.info),
+        "alignment_record": fr.alignment,
         "config": cfg,
         "mission": mission,
     }

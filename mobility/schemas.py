@@ -47,7 +47,8 @@ class Column:
 class Table:
     """One lake table: ``title`` in a few words, ``description`` in full, ``row`` what one row is,
     ``key`` the columns that identify a row within a mission (with vehicle_id, mission_id),
-    ``counts`` which rows count where that matters, ``asset`` the Dagster asset that writes it."""
+    ``counts`` which rows count where that matters, ``asset`` the Dagster step that computes it
+    (each table is its own asset; a step of several tables is a multi-asset)."""
 
     name: str
     title: str
@@ -112,7 +113,7 @@ SPECS_LIST: list[Table] = [
         "missions",
         "the raw-file registry: one row per mission, its files, counts and status",
         "The raw-file registry: what each mission's folder held, the counts of its stages and "
-        "whether it went through. Written last for a mission (after `rejects` and `frames_1hz`); "
+        "whether it went through. Written after `rejects` and `frames_1hz`; "
         "`mobility ingest` also writes a row with `status = 'error'` for a mission that failed.",
         "mission",
         (
@@ -193,7 +194,7 @@ SPECS_LIST: list[Table] = [
         counts="A fix usable for power (`mobility.fixes`): GGA quality 1-5 (or, without GGA, a 2-D/3-D "
                "mode), and not RMC status V, not mode indicator E/M/S/N; quality 6 (dead reckoning), 7 "
                "(manual) and 8 (simulator) are not. A log without one fails with one sentence saying so.",
-        asset="gps_fixes",
+        asset="gps",
     ),
     Table(
         "rejects_nmea",
@@ -202,7 +203,7 @@ SPECS_LIST: list[Table] = [
         "reason (lines used + rejects = lines of the logs).",
         "unused NMEA line",
         _REJECT_COLUMNS,
-        asset="gps_fixes",
+        asset="gps",
     ),
     Table(
         "gps_meta",
@@ -215,7 +216,7 @@ SPECS_LIST: list[Table] = [
                                             "status-V dates, epochs not usable as fixes, an inferred "
                                             "CAN GNSS layout)"),
         ),
-        asset="gps_fixes",
+        asset="gps",
     ),
     Table(
         "can_signals",
@@ -224,7 +225,7 @@ SPECS_LIST: list[Table] = [
         "empty for a mission without CAN.",
         "decoded signal sample",
         (
-            C("t_log_s", F64, "s", "the logger's clock (its own time base; `mission_info` says how it "
+            C("t_log_s", F64, "s", "the logger's clock (its own time base; `alignment` says how it "
                                    "maps to UTC)"),
             C("channel", CAT, "", "bus / channel name as logged (Categorical: dictionary-encoded)"),
             C("frame_id", pl.UInt32, "", "CAN identifier (29-bit for extended frames)"),
@@ -233,51 +234,42 @@ SPECS_LIST: list[Table] = [
             C("value", F64, "", "physical value, in `unit`"),
             C("unit", CAT, "", "the signal's unit as defined (DBC / J1939 / OBD-II; Categorical)"),
         ),
-        asset="can_signals",
+        asset="can",
     ),
     Table(
         "can_inputs",
-        "the model's inputs from CAN, in the logger's clock",
-        "The model's inputs from the decoded CAN signals, per mission.toml `[can]` (or the "
-        "automatic J1939 / OBD-II mapping), in the logger's clock: a long table, one input per row "
-        "(`mobility.can.mapping.model_inputs`).",
+        "what the later stages take from CAN: the model's inputs and the clock's, in logger time",
+        "Everything the later stages take from the CAN logs, in the logger's clock, one value per "
+        "row: the model's inputs from the decoded signals, per mission.toml `[can]` (or the "
+        "automatic J1939 / OBD-II mapping; `mobility.can.mapping.model_inputs`), and the logger's "
+        "own GNSS time for the clock (CANedge `gnss_time.Epoch`, valid epochs; the header start "
+        "time is in `can_meta`).",
         "input sample",
         (
-            C("t_log_s", F64, "s", "the logger's clock"),
-            C("input", STR, "", "`engine_speed_rpm`, `engine_torque_nm`, `engine_torque_pct` (a % "
-                                "torque as logged), `wheel_speed_rpm`, `wheel_speed_mps`, "
-                                "`vehicle_speed_mps`, `clutch_engaged`, `brake_on`, `gear` or "
-                                "`drawbar_n`"),
-            C("value", F64, "", "the value in the unit the input's name gives (rpm, N·m, m/s, N); "
-                                "0/1 for clutch_engaged and brake_on; wheels averaged per timestamp"),
+            C("t_log_s", F64, "s", "the logger's clock (`alignment` says how it maps to UTC)"),
+            C("input", STR, "", "model inputs `engine_speed_rpm`, `engine_torque_nm`, "
+                                "`engine_torque_pct` (a % torque as logged), `wheel_speed_rpm`, "
+                                "`wheel_speed_mps`, `vehicle_speed_mps`, `clutch_engaged`, `brake_on`, "
+                                "`gear`, `drawbar_n`; the clock input `gnss_utc_s`"),
+            C("value", F64, "", "in the unit the input's name gives (rpm, N·m, %, m/s, N; 0/1 for "
+                                "clutch_engaged and brake_on; wheels averaged per timestamp); "
+                                "`gnss_utc_s`: the logger's GNSS time at t_log_s, Unix seconds (UTC)"),
         ),
-        asset="can_signals",
-    ),
-    Table(
-        "can_gnss",
-        "logger time / GNSS time pairs for the CAN clock",
-        "Pairs of logger time and GNSS time from the logger's own GNSS receiver (CANedge "
-        "`gnss_time.Epoch`, valid epochs only), used to fit the CAN clock; empty without one.",
-        "GNSS time message",
-        (
-            C("t_log_s", F64, "s", "the logger's clock"),
-            C("gnss_utc_s", F64, "s", "the GNSS time at that moment, Unix epoch seconds (UTC)"),
-        ),
-        asset="can_signals",
+        asset="can",
     ),
     Table(
         "can_meta",
-        "frame count and header start time of the CAN logs",
+        "frame count, header start time and warnings of the CAN logs",
         "What the mission's CAN logs held, in one row.",
         "mission",
         (
-            C("frames", I64, "count", "CAN frames read from all the logs"),
+            C("frames", I64, "count", "CAN frames read from all the logs (`missions.can_frames`)"),
             C("start_utc", UTC, "UTC", "start time from the first log header that has one (MF4, "
-                                       "BLF, TRC); null otherwise"),
+                                       "BLF, TRC, ASC); null otherwise (the clock's `header` method)"),
             X("warnings", pl.List(STR), "", "the CAN stage's warnings (e.g. torque in % without a "
                                             "reference torque)"),
         ),
-        asset="can_signals",
+        asset="can",
     ),
     Table(
         "rejects_can",
@@ -286,7 +278,7 @@ SPECS_LIST: list[Table] = [
         "group or OBD-II PID decoded (decoded + rejected = every frame of the logs).",
         "unused CAN frame",
         _REJECT_COLUMNS,
-        asset="can_signals",
+        asset="can",
     ),
     Table(
         "rejects",
@@ -313,7 +305,7 @@ SPECS_LIST: list[Table] = [
             C("lat_deg", F64, "°", "latitude, WGS 84 (mean of the second's epochs)"),
             C("lon_deg", F64, "°", "longitude, WGS 84"),
             C("alt_hae_m", F64, "m", "height above the ellipsoid (HAE; MSL + geoid separation when "
-                                     "HAE is missing, MSL when both are: `mission_info.height`)"),
+                                     "HAE is missing, MSL when both are: `alignment.height`)"),
             C("speed_mps", F64, "m/s", "true speed at t: by default the smoother's posterior mean "
                                        "(`mobility.kinematics`: SOG observing v(t − L), L the GPS lag); "
                                        "`kinematics = \"thesis\"`: v_gps(t + L) (Sec. 4.3.9), inside "
@@ -327,7 +319,7 @@ SPECS_LIST: list[Table] = [
                                       "mean over `elevation_filter_s` (5 s, Eq. 9) within height "
                                       "segments; 0 for a log without any height"),
             C("grade", F64, "", "rise / run of the road: the grade step's (`mobility.grade`; see "
-                                "`mission_info.grade_source`), where moving; null elsewhere"),
+                                "`alignment.grade_source`), where moving; null elsewhere"),
             C("heading_deg", F64, "°", "course, true north (receiver course, else the bearing of the "
                                        "displacement); null where not moving"),
             C("turn_radius_m", F64, "m", "radius of the circle through three track points ≥ max(10 m, "
@@ -378,40 +370,49 @@ SPECS_LIST: list[Table] = [
                                      "`[can] drawbar_n` (only then)"),
         ),
         key=("utc",),
-        asset="frames_1hz",
+        asset="frames",
     ),
     Table(
-        "mission_info",
-        "how the frames were made: the GPS lag and CAN clock used, with method and quality",
-        "How the mission's frames were made, in one row: the 1 Hz reduction, the GPS lag and the "
-        "CAN clock that were used or estimated, with their method and quality, and counts. "
-        "`info_json` holds everything, including the lists.",
+        "alignment",
+        "how the logs were put on one UTC second grid: the GPS lag and CAN clock, with method and quality",
+        "How the mission's logs were aligned, in one row: the GPS lag and the CAN logger clock that "
+        "were used or estimated, with their method and quality (`mobility.clock.Alignment`, what the "
+        "later stages read), and the frames stage's facts (1 Hz reduction, receivers, UTM zone, "
+        "height, counts).",
         "mission",
         (
-            X("reduction", STR, "", "how epochs become seconds"),
-            X("receiver_rate_hz", F64, "Hz", "the receiver's epoch rate (median)"),
-            X("utm_epsg", I64, "", "EPSG code of the UTM zone used"),
-            X("gap_split_s", F64, "s", "mission.toml `gap_split_s`"),
-            X("height", STR, "", "`hae`, or which height was used instead"),
-            X("gps_lag_s", F64, "s", "the GPS lag applied to the speed"),
-            X("gps_lag_method", STR, "", "`config`, `default`, `auto` (against CAN speed) or "
-                                         "`auto-positions` (speed over ground against the speed from "
-                                         "positions), `default-can-gnss` (GNSS on the CAN bus, lag not "
-                                         "estimable: 0 s)"),
+            X("gps_lag_s", F64, "s", "the GPS lag applied to the speed (Sec. 4.3.9)"),
+            X("gps_lag_method", STR, "", "`config` (mission.toml), `default`, `auto` (against CAN "
+                                         "speed on an independently known clock), `auto-positions` "
+                                         "(speed over ground against the speed from positions) or "
+                                         "`default-can-gnss` (GNSS on the CAN bus, lag not estimable: 0 s)"),
             X("gps_lag_note", STR, "", "why an automatic lag was not used, when it was not"),
-            X("gps_lag_stderr_s", F64, "s", "standard error of an estimated lag"),
+            X("gps_lag_stderr_s", F64, "s", "standard error of an estimated lag (null if not estimated)"),
             X("gps_lag_confidence", F64, "", "confidence of an estimated lag (0–1)"),
             X("gps_lag_residual_mps", F64, "m/s", "RMS speed residual after the lag"),
-            X("can_clock_offset_s", F64, "s", "UTC = offset + t_log_s / drift (null without CAN)"),
-            X("can_clock_drift", F64, "", "the logger clock's rate against UTC"),
+            X("can_clock_offset_s", F64, "s", "UTC = offset + t_log_s / drift (null without a CAN clock)"),
+            X("can_clock_drift", F64, "", "the logger clock's rate: logger seconds per UTC second"),
             X("clock_residual_s", F64, "s", "RMS residual of the clock fit"),
             X("clock_confidence", F64, "", "confidence of the clock (0–1; 1 for a configured clock)"),
             X("clock_method", STR, "", "`config`, `gnss`, `xcorr`, `xcorr-offset`, `xcorr-coarse`, "
-                                       "`header`, `logger-epoch` or `none`"),
-            X("can_speed_input", STR, "", "the CAN speed used for the clock and the lag"),
-            X("can_note", STR, "", "why CAN could not be aligned to UTC, when it could not"),
+                                       "`header`, `logger-epoch`, or `none` (no CAN, or not aligned: "
+                                       "`can_note`)"),
+            X("clock_details", STR, "", "the clock fit's diagnostics, JSON"),
+            X("can_speed_input", STR, "", "the CAN input whose speed was correlated with the GPS speed"),
             X("rolling_radius_note", STR, "", "set when the tire diameter stood in for the rolling "
                                               "radius"),
+            X("can_note", STR, "", "why CAN could not be aligned to UTC, when it could not"),
+            X("reduction", STR, "", "how epochs become seconds"),
+            X("receiver_rate_hz", F64, "Hz", "the receiver's epoch rate (median)"),
+            X("receiver_source_files", pl.List(STR), "", "the NMEA files used (the receiver kept)"),
+            X("receivers_dropped", pl.List(STR), "", "NMEA files dropped: another receiver overlapping "
+                                                     "in time had more valid epochs"),
+            X("utm_epsg", I64, "", "EPSG code of the UTM zone used"),
+            X("gap_split_s", F64, "s", "mission.toml `gap_split_s`"),
+            X("height", STR, "", "`hae`, or which height was used instead (`msl ...`, `none: ...` "
+                                 "for a log without altitude: flat ground)"),
+            X("moving_on_mps", F64, "m/s", "speed at which `moving` becomes true"),
+            X("moving_off_mps", F64, "m/s", "speed below which `moving` becomes false"),
             X("n_segments", I64, "count", "segments of the frames"),
             X("n_seconds", I64, "count", "rows of frames_1hz"),
             X("n_seconds_with_fix", I64, "count", "seconds with a valid fix"),
@@ -445,10 +446,9 @@ SPECS_LIST: list[Table] = [
                                                    "`max_grade`"),
             X("n_moving_without_grade", I64, "count", "moving seconds whose height segment is too "
                                                       "short (< 10 m of road) for a grade"),
-            X("info_json", STR, "", "all of the above and the lists (receiver files kept and dropped, "
-                                    "moving thresholds, clock details) as JSON"),
+            X("warnings", pl.List(STR), "", "the frames stage's warnings, one sentence each"),
         ),
-        asset="frames_1hz",
+        asset="frames",
     ),
     Table(
         "power_1hz",
@@ -520,7 +520,7 @@ SPECS_LIST: list[Table] = [
         counts="Counted seconds: `valid`, finite P_mobility and `moving` (Sec. 5.3: \"for the "
                "durations where a non-zero vehicle speed was estimated\"); each row weighs the time "
                "it stands for (1 s at 1 Hz, 2 s for a 0.5 Hz receiver).",
-        asset="duty_cycle",
+        asset="mission_aggregates",
     ),
     Table(
         "exceedance",
@@ -537,7 +537,7 @@ SPECS_LIST: list[Table] = [
         ),
         key=("p_kw",),
         counts="The same seconds as `duty_cycle`.",
-        asset="exceedance",
+        asset="mission_aggregates",
     ),
     Table(
         "mission_summary",
@@ -591,7 +591,7 @@ SPECS_LIST: list[Table] = [
         counts="Moving = `moving` true; time from the rows with a GPS speed, each standing for the "
                "time to its neighbours. The NREL metrics never difference across a segment break or "
                "a missing second; Δt comes from utc (`mobility/duty.py`, `mobility/drive_metrics.py`).",
-        asset="mission_summary",
+        asset="mission_aggregates",
     ),
     Table(
         "validation",
@@ -623,7 +623,7 @@ SPECS_LIST: list[Table] = [
         counts="Valid seconds with a finite prediction and a measurement (clutch engaged, brake "
                "off); moving is not required. Undefined statistics are NaN; no measured second → "
                "no rows.",
-        asset="validation",
+        asset="mission_aggregates",
     ),
 ]
 
@@ -636,7 +636,7 @@ GPS_FIXES = TABLES["gps_fixes"]
 REJECTS = TABLES["rejects"]
 CAN_SIGNALS = TABLES["can_signals"]
 CAN_INPUTS = TABLES["can_inputs"]
-CAN_GNSS = TABLES["can_gnss"]
+CAN_META = TABLES["can_meta"]
 FRAMES_1HZ = TABLES["frames_1hz"]
 POWER_1HZ = TABLES["power_1hz"]
 DUTY_CYCLE = TABLES["duty_cycle"]
@@ -743,7 +743,7 @@ def render_table(t: Table) -> str:
     lines = [f"### `{t.name}`", "", t.description, "",
              f"One row per {t.row}" + (f"; key (with vehicle_id, mission_id): "
                                       f"{', '.join(f'`{k}`' for k in t.key)}" if t.key else "")
-             + (f". Written by the asset `{t.asset}`." if t.asset else "."), ""]
+             + (f". Computed by the step `{t.asset}`." if t.asset else "."), ""]
     if t.counts:
         lines += [f"**Rows that count.** {t.counts}", ""]
     lines += ["| column | type | unit | meaning |", "|---|---|---|---|"]
@@ -761,8 +761,10 @@ def render_tables() -> str:
            "schema checks and the Dagster column schemas come from it too). Every table also starts "
            "with `vehicle_id`, `mission_id` (VARCHAR). Columns marked ⁺ are written beyond the "
            "contract: present where the code has them, with this type. Per-second tables are "
-           "1 Hz, one row per UTC second.", "",
-           "| table | one row per | written by | what it holds |", "|---|---|---|---|"]
+           "1 Hz, one row per UTC second. Every table is a Dagster asset (partitioned by mission) "
+           "with a blocking `schema` check; *step* is the computation that writes it (one step "
+           "may write several tables).", "",
+           "| table | one row per | step | what it holds |", "|---|---|---|---|"]
     for t in SPECS_LIST:
         out.append(f"| [`{t.name}`](#{t.name}) | {t.row} | `{t.asset}` | {_cell(t.title)} |")
     out.append("")

@@ -27,7 +27,6 @@ mission_job = dg.define_asset_job(
     "ingest_mission",
     selection=dg.AssetSelection.assets(*MISSION_ASSETS),
     partitions_def=missions_partitions,
-    executor_def=dg.in_process_executor,  # steps are short and sequential: no process per step
     description="Everything of one mission: raw files to per-term power and duty cycles.",
     # a run longer than this is failed by the daemon's run monitoring (.dagster_home/dagster.yaml)
     tags={"dagster/max_runtime": str(int(MISSION_TIMEOUT_S))} if MISSION_TIMEOUT_S > 0 else None,
@@ -249,6 +248,9 @@ fleet_rollup_schedule = dg.ScheduleDefinition(
 def make_definitions(landing: str | None = None, lake: str | None = None) -> dg.Definitions:
     return dg.Definitions(
         assets=[watch.landing_spec(), *MISSION_ASSETS, fleet_catalog],
+        # every job, also the UI's asset materialisations (__ASSET_JOB), runs its steps in one
+        # process: steps are short and sequential, a process per step costs more than the step
+        executor=dg.in_process_executor,
         resources=build_resources(landing, lake),
         sensors=[landing_sensor, after_mission_runs],
         schedules=[fleet_rollup_schedule, lake_maintenance_schedule],

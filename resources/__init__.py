@@ -1,5 +1,6 @@
 """Dagster resources: the landing folder, the lake (Delta tables), the DuckDB catalog, the vehicle
-catalog.
+catalog, and the IO manager that stores every per-mission table in the lake
+(``resources.io_manager``).
 
 Locations come from the environment, with defaults inside the project folder:
 ``MOBILITY_LANDING`` (default ``./landing``) and ``MOBILITY_LAKE`` (default ``./lake``; a local
@@ -14,6 +15,8 @@ import dagster as dg
 
 from mobility.lake import Lake
 from mobility.landing import Mission, find_mission
+from mobility.pipeline import MissionInput, mission_input
+from resources.io_manager import ChunkWriter, LakeIOManager
 
 
 def default_landing() -> str:
@@ -32,6 +35,12 @@ class LandingResource(dg.ConfigurableResource):
     def mission(self, vehicle_id: str, mission_id: str, *, hash: bool = False) -> Mission:
         return find_mission(self.root, vehicle_id, mission_id, hash=hash)
 
+    def mission_input(self, vehicle_id: str, mission_id: str) -> MissionInput:
+        """The mission's files (kinds, sizes) and parsed mission.toml, read once per run: cached
+        while the folder's files keep their sizes and modification times
+        (``mobility.pipeline.mission_input``); ``.hashed()`` adds the SHA-256 once."""
+        return mission_input(self.root, vehicle_id, mission_id)
+
 
 class LakeResource(dg.ConfigurableResource):
     """The lake (Delta tables, whole-mission publishing: ``mobility.lake``) and its DuckDB catalog
@@ -41,6 +50,13 @@ class LakeResource(dg.ConfigurableResource):
 
     def lake(self) -> Lake:
         return Lake(self.root)
+
+    def chunk_writer(self, table: str, vehicle_id: str, mission_id: str) -> ChunkWriter:
+        """A callback that streams a long table (``can_signals``) into the lake chunk by chunk;
+        the step returns its ``.written`` as the asset's value (``resources.io_manager``)."""
+        from mobility.schemas import TABLES
+
+        return ChunkWriter(self.lake(), table, vehicle_id, mission_id, TABLES[table])
 
     def rebuild_catalog(self) -> dict:
         from mobility.catalog import rebuild_catalog
@@ -78,5 +94,6 @@ def build_resources(landing: str | None = None, lake: str | None = None) -> dict
     return {
         "landing": LandingResource(root=landing or default_landing()),
         "lake": LakeResource(root=lake or default_lake()),
+        "io_manager": LakeIOManager(root=lake or default_lake()),
         "vehicles": VehicleCatalogResource(),
     }

@@ -17,10 +17,10 @@ from pyproj import Geod
 
 from mobility.errors import InputError
 from mobility.pipeline import run_mission
+from mobility.schemas import SPECS
 
 T0 = dt.datetime(2011, 12, 16, 15, 0, 0)
-TABLES = ("gps_fixes", "can_signals", "rejects", "frames_1hz", "power_1hz", "duty_cycle", "exceedance",
-          "mission_summary", "validation", "missions", "mission_info")
+TABLES = tuple(SPECS)  # every lake table
 GEOD = Geod(ellps="WGS84")
 
 

@@ -1,0 +1,115 @@
+"""The lake as the assets' IO manager: every per-mission table goes to the lake and comes back from
+it through ``mobility.lake.Lake`` (``write`` / ``read``), nothing else.
+
+Assets return their tables and take their upstream tables as parameters (the pattern of Dagster's
+``project_fully_featured`` example, a partitioned Parquet IO manager), so the lineage in the UI is
+the real data flow. The table name is the asset key's last part; the lake partition is the
+partition key ``<vehicle_id>.<mission_id>``.
+
+- ``handle_output``: a ``polars.DataFrame`` is written as the mission's rows of the table (an empty
+  frame too, with its schema: a re-run that yields no rows clears the old ones); the output's
+  metadata gets the table's ``path`` and ``dagster/row_count``. A table too long to hold
+  (``can_signals``) is streamed into the lake by the step itself through a :class:`ChunkWriter`
+  (``Lake.write_chunks``); the step returns the writer's :class:`WrittenTable` and
+  ``handle_output`` only records it.
+- ``load_input``: the mission's rows, without ``vehicle_id`` / ``mission_id``. A parameter typed as
+  a record class with ``from_dict`` (``mobility.clock.Alignment``) gets that record, made from the
+  table's one row: what crosses asset boundaries is typed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import dagster as dg
+import polars as pl
+
+from mobility.config import split_partition_key
+from mobility.lake import ID_COLUMNS, Lake
+
+
+def _table_and_ids(context: dg.OutputContext | dg.InputContext) -> tuple[str, str, str]:
+    if not context.has_asset_key:
+        raise ValueError("the lake IO manager stores assets only")
+    if not context.has_asset_partitions:
+        raise ValueError(f"{context.asset_key.to_user_string()}: the lake IO manager stores one "
+                         "mission (partition) at a time")
+    v, m = split_partition_key(context.asset_partition_key)
+    return context.asset_key.path[-1], v, m
+
+
+@dataclass(frozen=True)
+class WrittenTable:
+    """A table a step streamed into the lake itself: where, how many rows, its first rows (for
+    the preview and the schema check)."""
+
+    path: str
+    rows: int
+    head: pl.DataFrame
+
+
+class ChunkWriter:
+    """``write_signals``-style callback: ``writer(chunks)`` streams an iterable of frames into the
+    mission's rows of ``table`` (``Lake.write_chunks``, at most a chunk in memory); then
+    ``writer.written`` describes what was written. Not called at all = an empty table."""
+
+    def __init__(self, lake: Lake, table: str, vehicle_id: str, mission_id: str, schema: dict):
+        self.lake, self.table, self.v, self.m, self.schema = lake, table, vehicle_id, mission_id, schema
+        self._written: WrittenTable | None = None
+
+    def __call__(self, chunks) -> str:
+        head: list[pl.DataFrame] = []
+        rows = 0
+
+        def peek(chunks):
+            nonlocal rows
+            for c in chunks:
+                if not head:
+                    head.append(c.head(5))
+                rows += c.height
+                yield c
+
+        path = self.lake.write_chunks(self.table, self.v, self.m, peek(chunks), self.schema)
+        self._written = WrittenTable(path, rows, head[0] if head else pl.DataFrame(schema=self.schema))
+        return path
+
+    @property
+    def written(self) -> WrittenTable:
+        if self._written is None:  # the step had nothing to write: the table is empty
+            self(iter(()))
+        return self._written
+
+
+class LakeIOManager(dg.ConfigurableIOManager):
+    """Per-mission tables in the lake at ``root`` (``MOBILITY_LAKE``), one table per asset."""
+
+    root: str
+
+    def lake(self) -> Lake:
+        return Lake(self.root)
+
+    def handle_output(self, context: dg.OutputContext, obj) -> None:
+        if obj is None:  # an asset that returns nothing has nothing to store
+            return
+        if isinstance(obj, WrittenTable):  # streamed by the step through a ChunkWriter
+            context.add_output_metadata({"path": dg.MetadataValue.path(obj.path),
+                                         "dagster/row_count": dg.MetadataValue.int(obj.rows)})
+            return
+        if not isinstance(obj, pl.DataFrame):
+            raise TypeError(f"{context.asset_key.to_user_string()}: the lake stores polars DataFrames, "
+                            f"got {type(obj).__name__}")
+        table, v, m = _table_and_ids(context)
+        path = self.lake().write(table, v, m, obj)
+        context.add_output_metadata({"path": dg.MetadataValue.path(path),
+                                     "dagster/row_count": dg.MetadataValue.int(obj.height)})
+
+    def load_input(self, context: dg.InputContext):
+        table, v, m = _table_and_ids(context)
+        df = self.lake().read(table, v, m)
+        df = df.drop([c for c in ID_COLUMNS if c in df.columns])
+        typ = getattr(context.dagster_type, "typing_type", None)
+        if isinstance(typ, type) and typ is not pl.DataFrame and hasattr(typ, "from_dict"):
+            if df.height != 1:
+                raise ValueError(f"{table} of {v}/{m}: {df.height} rows, expected one for a "
+                                 f"{typ.__name__}")
+            return typ.from_dict(df.row(0, named=True))
+        return df
