@@ -162,6 +162,7 @@ def rebuild_catalog(lake_root: str, tables: list[str] | None = None, *,
     """
     t0 = time.perf_counter()
     lake = Lake(lake_root, storage_options)
+    lake.compact_log()  # the publish log grows a file per publish: keep the view's file list short
     pub = lake.snapshot(PUBLISHED)  # first: every version it calls current has all its rows below
     present = lake.tables()
     if tables is None:

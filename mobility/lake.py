@@ -530,6 +530,17 @@ class Lake:
         self._sweep_markers(cutoff)
         return stats
 
+    def compact_log(self, max_files: int = 64) -> int:
+        """Merge the publish log's small files once there are more than ``max_files`` (every
+        publish adds one; the catalog's ``_published_current`` view opens them all). Cheap (the log
+        is small), safe beside concurrent publishes (a compaction commit does not conflict with
+        blind appends). Returns the number of files merged."""
+        dt = self._delta(PUBLISHED)
+        if dt is None or len(dt.file_uris()) <= max_files:
+            return 0
+        res = _retry(lambda: dt.optimize.compact())
+        return int(res.get("numFilesRemoved", 0)) if res else 0
+
     def _removable_versions(self, cutoff_us: int) -> dict[str, list[str]]:
         """Versions whose rows no reader can reach any more, per table; and publish-log rows
         (``_published`` -> publish_ids) that only point at such versions."""

@@ -301,3 +301,16 @@ def test_ensure_catalog_rebuilds_only_when_something_changed(tmp_path):
     assert ensure_catalog(str(tmp_path)) is None
 
 
+
+
+def test_rebuild_keeps_the_publish_log_short(tmp_path):
+    """Every publish adds a file to _published; the catalog's current-version view opens them all,
+    so a rebuild merges them once there are more than 64 (what readers see does not change)."""
+    lake = Lake(str(tmp_path))
+    for k in range(70):
+        lake.write("duty_cycle", "v1", f"m{k}", duty([1.0, 2.0, float(k)]))
+    assert len(lake.snapshot("_published").files) == 70
+    rebuild_catalog(str(tmp_path))
+    assert len(lake.snapshot("_published").files) == 1
+    con = connect(str(tmp_path))
+    assert con.execute("SELECT count(DISTINCT mission_id), count(*) FROM duty_cycle").fetchone() == (70, 210)
