@@ -5,8 +5,11 @@ truth (issue 16).
 
 For each seed: ``mobility simulate``'s sample fleet (mobility.simulate.build_sample_fleet, the
 truth written beside the landing folder), then every mission with a truth through the pipeline's
-stages (mobility.pipeline: the functions the Dagster assets call) twice, ``kinematics = "thesis"``
-and ``"smoother"``, in one process. Per mission, over the moving seconds (true speed > 0.3 m/s):
+stages (mobility.pipeline: the functions the Dagster assets call) three times (``VARIANTS``): the
+thesis' filters throughout (``kinematics = "thesis"``, ``grade_method = "thesis"``: issue 16's
+"before"), the thesis' kinematics with issue 12's motion grade (the default grade with
+``kinematics = "thesis"``), and the smoother, in one process. Per mission, over the moving
+seconds (true speed > 0.3 m/s):
 
 * error of the average positive power: |mean max(P,0) − mean max(P_true,0)| / mean max(P_true,0)
   (P = p_mobility_kw per second, the figures of issue 16's table);
@@ -45,9 +48,18 @@ def group_of(vehicle_id: str, mission_id: str) -> str:
     return "trimble" if mission_id.endswith("trimble") else "garmin"
 
 
-def run(path: Path, kinematics: str):
+# what is compared: the thesis' filters throughout (the "before" of issue 16's table), the thesis'
+# kinematics with issue 12's motion grade (the distance fit of the height), and the smoother
+VARIANTS = {
+    "thesis": {"kinematics": "thesis", "grade_method": "thesis"},
+    "thesis+motion-grade": {"kinematics": "thesis", "grade_method": "motion"},
+    "smoother": {"kinematics": "smoother", "grade_method": "motion"},
+}
+
+
+def run(path: Path, variant: str):
     mission, cfg = pipeline.register(path)
-    cfg = dataclasses.replace(cfg, kinematics=kinematics)
+    cfg = dataclasses.replace(cfg, **VARIANTS[variant])
     t0 = time.process_time()
     gps = pipeline.stage_gps(mission, cfg)
     can = pipeline.stage_can(mission, cfg)
@@ -161,7 +173,7 @@ def main(argv=None) -> int:
             if not tp.exists():
                 continue
             truth = pl.read_parquet(tp)
-            for kin in ("thesis", "smoother"):
+            for kin in VARIANTS:
                 frames, power, aggs, cpu = run(md, kin)
                 r = metrics(power, truth, aggs["mission_summary"])
                 rows.append({"seed": seed, "vehicle": v, "mission": m, "group": group_of(v, m), "kinematics": kin,
@@ -176,7 +188,7 @@ def main(argv=None) -> int:
           "RMSE P_inertia kW (floor) | 95 % band coverage min / mean | E+ within 2σ |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for g, label in GROUPS.items():
-        for kin in ("thesis", "smoother"):
+        for kin in VARIANTS:
             s = df.filter((pl.col("group") == g) & (pl.col("kinematics") == kin))
             if s.height == 0:
                 continue
@@ -192,7 +204,7 @@ def main(argv=None) -> int:
           "E+ within 2σ |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for g, label in GROUPS.items():
-        for kin in ("thesis", "smoother"):
+        for kin in VARIANTS:
             s = df.filter((pl.col("group") == g) & (pl.col("kinematics") == kin))
             if s.height == 0:
                 continue
