@@ -433,7 +433,7 @@ def missions_row(mission: Mission, cfg: MissionConfig | None, *, fixes: pl.DataF
                  can_frames: int = 0, rejects: int = 0, status: str = "ok",
                  error: str | None = None, warnings: list[str] | None = None,
                  gps_epochs: int | None = None) -> pl.DataFrame:
-    """One row of the ``missions`` table (CONTRACT §4)."""
+    """One row of the ``missions`` table (docs/SCHEMA.md, section ``missions``)."""
     start = end = None
     if fixes is not None and fixes.height:
         start, end = fixes["utc"].min(), fixes["utc"].max()
