@@ -3,7 +3,7 @@
 Every plot names what it shows in its title (vehicle, mission, vehicle type, site:
 :func:`mission_title`), uses the Okabe–Ito colours (distinct for the common colour-vision
 deficiencies; Okabe & Ito 2008, *Color Universal Design*) with a line style as a second cue, and is
-drawn at the size the Dagster UI shows it (about 900 px wide, 10–11 pt text). The PNGs are
+drawn at the size the Dagster UI shows it (about 640 px wide, 9–11 pt text, shown 1:1). The PNGs are
 reduced to an indexed palette (:func:`png_bytes`), so a mission's plots stay a few tens of kB and
 the asset's events page stays light when they are inlined in metadata.
 """
@@ -38,7 +38,9 @@ MEASURED_STYLE = ("measured at the wheels (CAN)", OKABE_ITO["vermillion"], "--")
 CURVE_COLOURS = [OKABE_ITO[k] for k in ("blue", "vermillion", "bluish_green", "orange", "reddish_purple",
                                         "sky_blue", "black")]
 
-WIDTH_IN, DPI = 9.0, 100  # ~900 px: the width of the metadata panel of an asset in the Dagster UI
+# ~640 px: the width at which the Dagster UI shows a Markdown metadata value ("Show Markdown" opens
+# a dialog whose image area is about 630 px wide; a wider PNG is scaled down, and its text with it)
+WIDTH_IN, DPI = 6.4, 100
 FONT_PT = 10
 
 
@@ -49,7 +51,7 @@ def mission_title(vehicle_id: str, mission_id: str, vehicle_type: str | None = N
     return f"{vehicle_id} / {mission_id}" + (f" - {extra}" if extra else "")
 
 
-def _fig(h_in: float = 3.4, w_in: float = WIDTH_IN):
+def _fig(h_in: float = 3.6, w_in: float = WIDTH_IN):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -124,7 +126,7 @@ def power_png(power: pl.DataFrame, title: str | None = None, max_points: int = 4
         if "p_drivewheel_kw" in p.columns and p["p_drivewheel_kw"].null_count() < p.height:
             label, colour, ls = MEASURED_STYLE
             ax.plot(t_min, p["p_drivewheel_kw"].to_numpy(), lw=1.1, color=colour, ls=ls, label=label)
-        ax.legend(ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.18), frameon=False)
+        ax.legend(ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
     ax.axhline(0, color=GREY, lw=0.6)
     ax.set_xlabel("time since start (min)")
     ax.set_ylabel("power at the wheels (kW)")
@@ -136,9 +138,9 @@ def power_png(power: pl.DataFrame, title: str | None = None, max_points: int = 4
 def exceedance_png(curves: dict[str, pl.DataFrame], title: str | None = None) -> bytes:
     """"Percent of time power greater than" curves (thesis Fig. 55/60-63), one per label; the
     labels should name the vehicle, mission, type and site (the caller knows them). Up to 14
-    curves get a legend (beside the plot when there are more than 3)."""
+    curves get a legend (below the plot, two columns, when there are more than 3)."""
     n = len(curves)
-    plt, fig, ax = _fig(3.6 if n <= 3 else 4.2)
+    plt, fig, ax = _fig(3.6 if n <= 3 else 3.6 + 0.22 * min(n, 14) / 2)
     for i, (label, e) in enumerate(curves.items()):
         colour = CURVE_COLOURS[i % len(CURVE_COLOURS)]
         ls = "-" if i < len(CURVE_COLOURS) else "--"
@@ -152,7 +154,7 @@ def exceedance_png(curves: dict[str, pl.DataFrame], title: str | None = None) ->
     if 0 < n <= 3:
         ax.legend(loc="upper right")
     elif n <= 14:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=2, frameon=False)
     return png_bytes(fig, CURVE_COLOURS)
 
 
@@ -180,7 +182,7 @@ def route_png(frames: pl.DataFrame, power: pl.DataFrame, title: str | None = Non
     from matplotlib.colors import TwoSlopeNorm
 
     d = route_points(frames, power)
-    plt, fig, ax = _fig(4.6, 7.0)
+    plt, fig, ax = _fig(4.6)
     epsg = None
     if d.height:
         d = d.gather_every(max(1, d.height // max_points))
@@ -191,7 +193,7 @@ def route_png(frames: pl.DataFrame, power: pl.DataFrame, title: str | None = Non
         if ok.any():
             lo, hi = np.percentile(p[ok], [1, 99])
             lo, hi = min(lo, -1.0), max(hi, 1.0)
-            sc = ax.scatter(x[ok], y[ok], c=np.clip(p[ok], lo, hi), s=6, cmap="RdBu_r",
+            sc = ax.scatter(x[ok], y[ok], c=np.clip(p[ok], lo, hi), s=10, cmap="RdBu_r",
                             norm=TwoSlopeNorm(vmin=lo, vcenter=0.0, vmax=hi), linewidths=0, zorder=2)
             fig.colorbar(sc, ax=ax, label="modelled power at the wheels (kW)", shrink=0.9)
         ax.plot(x[0], y[0], marker="^", color="k", ms=8, ls="none", label="start", zorder=3)

@@ -91,7 +91,7 @@ def test_power_plot_keeps_every_line_colour_in_a_small_png():
         assert rgb in px, f"{name} {colour} lost in the palette"
     img = Image.open(io.BytesIO(png))
     assert img.mode == "P"  # indexed colour: the light PNG the events page inlines
-    assert 700 <= img.width <= 1000  # drawn at the width the asset page shows it
+    assert 560 <= img.width <= 720  # drawn at the width the UI shows it (1:1)
     assert len(png) < 60_000
 
 
