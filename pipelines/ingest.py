@@ -152,11 +152,14 @@ def one_line(exc: BaseException, where: str | Path) -> str:
 
 def error_message(result, where: str | Path = "") -> str:
     """One line from a failed Dagster run (an ``ExecuteInProcessResult`` or a list of its events):
-    the failing step's innermost error (InputError as itself; other errors prefixed with the
-    mission folder and the step)."""
+    the failing step's innermost error (InputError, or a ``dg.Failure`` - an input error or a failed
+    blocking check - as its sentence; other errors prefixed with the mission folder and the step)."""
     events = result.all_events if hasattr(result, "all_events") else result
     for ev in events:
         if ev.is_step_failure:
+            user = ev.event_specific_data.user_failure_data
+            if user is not None and user.description:  # dg.Failure: an input error or a blocking check
+                return user.description.strip().splitlines()[0]
             err = ev.event_specific_data.error
             while err.cause is not None:
                 err = err.cause
