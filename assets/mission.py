@@ -28,8 +28,8 @@ from assets.common import (
     table_metadata,
 )
 from mobility import pipeline
-from mobility.fixes import fix_expr
-from mobility.plots import exceedance_png, md_image, power_png
+from mobility.fixes import fix_expr, no_fix_sentence
+from mobility.plots import exceedance_png, md_image, mission_title, power_png, route_png
 from resources import LakeResource, LandingResource
 from resources.io_manager import WrittenTable
 
@@ -46,6 +46,18 @@ def _asset_kw(table: str, *checks: dg.AssetCheckSpec) -> dict:
     return dict(name=table, description=table_description(table), metadata=table_asset_metadata(table),
                 partitions_def=missions_partitions, group_name=GROUP, kinds=KINDS,
                 check_specs=[schema_check_spec(table), *checks])
+
+
+def _title(v: str, m: str, cfg) -> str:
+    """What a plot names: vehicle / mission - vehicle type, site."""
+    return mission_title(v, m, getattr(cfg.vehicle, "vehicle_type", None), cfg.site)
+
+
+def _valid_fix_text(fixes: pl.DataFrame, n_valid: int) -> str:
+    if n_valid > 0:
+        return f"{n_valid} of {fixes.height} epochs have a fix usable for power"
+    files = sorted(set(fixes["source_file"].drop_nulls().to_list())) if fixes.height else []
+    return f"{', '.join(files) or 'the mission'}: {no_fix_sentence(fixes)}"
 
 
 def _float_or_none(x):
@@ -79,7 +91,7 @@ def gps(context: dg.AssetExecutionContext, landing: LandingResource):
     not used, where the fixes came from and the readers' warnings."""
     v, m = ids(context)
     mi = landing.mission_input(v, m)
-    res = pipeline.stage_gps(mi.mission, mi.config)
+    res = pipeline.stage_gps(mi.mission, mi.config, require_fix=False)  # no fix: the blocking check says so
     _log_warnings(context, res.stats.get("warnings"))
     meta = pipeline.gps_meta_row(res)
     n_valid = res.fixes.filter(fix_expr(res.fixes)).height
@@ -97,7 +109,7 @@ def gps(context: dg.AssetExecutionContext, landing: LandingResource):
     results = [schema_check("gps_fixes", res.fixes), schema_check("rejects_nmea", res.rejects),
                schema_check("gps_meta", meta),
                dg.AssetCheckResult(check_name="has_valid_fix", asset_key="gps_fixes", passed=n_valid > 0,
-                                   description=f"{n_valid} fixes usable for power",
+                                   description=_valid_fix_text(res.fixes, n_valid),
                                    metadata={"valid_fixes": n_valid})]
     yield from checked(outputs, results)
 
@@ -175,7 +187,7 @@ def power_1hz(context: dg.AssetExecutionContext, landing: LandingResource, frame
     md = table_metadata(power, table="power_1hz", avg_positive_kw=float(pos.mean()) if len(pos) else None,
                         max_kw=_float_or_none(power["p_mobility_kw"].max()) if power.height else None)
     try:  # a plot is a convenience: never fail the asset over it
-        md["plot"] = dg.MetadataValue.md(md_image(power_png(power), "power by term"))
+        md["plot"] = dg.MetadataValue.md(md_image(power_png(power, _title(v, m, mi.config)), "power by term"))
     except Exception as e:  # noqa: BLE001
         context.log.warning(f"power plot not made: {e}")
     yield from checked([dg.Output(power, metadata=md)], [schema_check("power_1hz", power)])
@@ -207,9 +219,16 @@ def mission_aggregates(context: dg.AssetExecutionContext, landing: LandingResour
         md = table_metadata(aggs[t], table=t)
         if t == "exceedance" and aggs[t].height:
             try:
-                md["plot"] = dg.MetadataValue.md(md_image(exceedance_png({m: aggs[t]}), "exceedance"))
+                title = _title(v, m, cfg)
+                md["plot"] = dg.MetadataValue.md(md_image(exceedance_png({title: aggs[t]}, title), "exceedance"))
             except Exception as e:  # noqa: BLE001
                 context.log.warning(f"exceedance plot not made: {e}")
+        if t == "mission_summary":
+            try:
+                md["route_map"] = dg.MetadataValue.md(md_image(route_png(frames_1hz, power_1hz, _title(v, m, cfg)),
+                                                               "route by power"))
+            except Exception as e:  # noqa: BLE001
+                context.log.warning(f"route map not made: {e}")
         outputs.append(dg.Output(aggs[t], t, metadata=md))
     yield from checked(outputs, [schema_check(t, aggs[t]) for t in AGG_TABLES])
 

@@ -39,6 +39,8 @@ fleet_rollup_job = dg.define_asset_job(
 )
 
 @dg.sensor(jobs=[mission_job, fleet_rollup_job], minimum_interval_seconds=SENSOR_INTERVAL_S,
+           description="Scans the landing folder: new or changed missions become partitions and runs; "
+                       "refused folders are listed in the landing asset; removed missions leave the lake.",
            default_status=dg.DefaultSensorStatus.RUNNING)
 def landing_sensor(context: dg.SensorEvaluationContext, landing: LandingResource, lake: LakeResource):
     """Scan the landing folder; add new missions as partitions; request a run for each new or
@@ -185,6 +187,8 @@ def record_failed_run(instance: dg.DagsterInstance, run: dg.DagsterRun, landing_
 
 
 @dg.sensor(job=fleet_rollup_job, minimum_interval_seconds=SENSOR_INTERVAL_S,
+           description="After mission runs however launched: a failed run gets its missions error row; "
+                       "a batch of runs gets one catalog refresh once it has ended.",
            default_status=dg.DefaultSensorStatus.RUNNING)
 def after_mission_runs(context: dg.SensorEvaluationContext, landing: LandingResource, lake: LakeResource):
     """After mission runs, however launched (the landing sensor, the UI's Materialize, backfills):
