@@ -1,0 +1,133 @@
+"""Issue 13's done-when, through a real ``mobility ui`` (``dagster dev``: webserver + daemon) and the
+GraphQL API the browser UI calls, over a landing with good and bad missions:
+
+1. the landing sensor ingests two good missions and one whose log has no valid fix; a folder with a
+   bad id is refused and listed with its reason in the ``landing`` asset's metadata;
+2. check results are per partition (the no-fix mission's ``has_valid_fix`` failed, the good ones'
+   passed), the no-fix partition shows failed with the check's sentence, and none of its rows reach
+   the catalog; its ``missions`` row says ``error`` with that sentence;
+3. the batch of runs gets exactly one catalog refresh, after its last run ended.
+
+Not here yet (in-process tests cover them: tests/test_sensor_after_runs.py for a UI-launched
+failure's ``missions`` row, tests/test_landing_watch.py for a removed mission).
+
+Sensor ticks, the catalog's quiet period and the removal grace are shortened by environment
+variables (the same code paths, shorter waits); every wait polls with a deadline.
+"""
+from __future__ import annotations
+
+import datetime as dt
+import time
+
+import numpy as np
+import pytest
+from conftest import _cs, build_nmea_track, build_straight_mission, build_write_mission
+from dagster_dev import DagsterDev
+
+from mobility.catalog import connect
+
+pytestmark = pytest.mark.slow
+
+ENV = {"MOBILITY_SENSOR_INTERVAL_S": "5", "MOBILITY_CATALOG_QUIET_S": "8", "MOBILITY_REMOVE_GRACE_S": "0",
+       "MOBILITY_MAX_RUNS_PER_TICK": "10"}
+TIMEOUT_S = 300
+
+
+def nofix_nmea(n: int = 60) -> str:
+    """A track whose every epoch has no fix (GGA quality 0, RMC status V)."""
+    t0 = dt.datetime(2011, 12, 16, 15, 0, 0)
+    out = []
+    for line in build_nmea_track(t0, 47.08, -122.58, np.full(n, 30.0), np.full(n, 8.0), np.full(n, 100.0)).splitlines():
+        f = line[1:line.index("*")].split(",")
+        if f[0] == "GPGGA":
+            f[6] = "0"
+        elif f[0] == "GPRMC":
+            f[2], f[12] = "V", "N"
+        out.append(_cs(",".join(f)))
+    return "\r\n".join(out) + "\r\n"
+
+
+@pytest.fixture(scope="module")
+def ui(tmp_path_factory):
+    base = tmp_path_factory.mktemp("ui")
+    landing, lake = base / "landing", base / "lake"
+    build_straight_mission(landing, "veh-a", "good1", n=90)
+    build_straight_mission(landing, "veh-a", "good2", n=90, speed=6.0)
+    build_write_mission(landing, "veh-b", "nofix", nofix_nmea(), 'vehicle = "equinox-2005"\nsite = "test-site"\n')
+    (landing / "bad id!").mkdir()
+    dev = DagsterDev(base / "dagster_home", landing, lake, ENV)
+    try:
+        dev.wait_ready()
+        yield dev
+    finally:
+        dev.stop()
+
+
+def _mission_runs(dev):
+    return [r for r in dev.runs() if r["tags"].get("dagster/partition")]
+
+
+def _refreshes(dev):
+    return [r for r in dev.runs() if r["jobName"] == "fleet_rollup"
+            and r["tags"].get("dagster/sensor_name") == "after_mission_runs"]
+
+
+def _done(runs):
+    return all(r["status"] in ("SUCCESS", "FAILURE", "CANCELED") for r in runs)
+
+
+def _sql(dev, q):
+    con = connect(str(dev.lake))
+    try:
+        return con.execute(q).fetchall()
+    finally:
+        con.close()
+
+
+def test_1_sensor_batch_checks_per_partition_nothing_of_the_failed_mission_published(ui):
+    dev = ui
+    runs = dev.wait_for(lambda: (lambda rs: rs if len(rs) == 3 and _done(rs) else None)(_mission_runs(dev)),
+                        "the three mission runs of the landing sensor", TIMEOUT_S)
+    by_key = {r["tags"]["dagster/partition"]: r for r in runs}
+    assert {k: r["status"] for k, r in by_key.items()} == {
+        "veh-a.good1": "SUCCESS", "veh-a.good2": "SUCCESS", "veh-b.nofix": "FAILURE"}
+    assert all(r["jobName"] == "ingest_mission" for r in runs)
+
+    # one catalog refresh for the batch, started after the batch's last run
+    (refresh,) = dev.wait_for(lambda: (lambda rs: rs if rs and _done(rs) else None)(_refreshes(dev)),
+                              "the batch's catalog refresh", TIMEOUT_S)
+    assert refresh["status"] == "SUCCESS"
+    time.sleep(2 * float(ENV["MOBILITY_SENSOR_INTERVAL_S"]) + 2)  # more ticks: still one refresh
+    assert len(_refreshes(dev)) == 1
+
+    # check results per partition
+    nofix = dev.check_executions("gps_fixes", "has_valid_fix", "veh-b.nofix")
+    assert [e["status"] for e in nofix] == ["FAILED"] and nofix[0]["partition"] == "veh-b.nofix"
+    sentence = nofix[0]["evaluation"]["description"]
+    assert "gps.nmea: the log holds no fix usable for power" in sentence and "\n" not in sentence
+    for k in ("veh-a.good1", "veh-a.good2"):
+        assert [e["status"] for e in dev.check_executions("gps_fixes", "has_valid_fix", k)] == ["SUCCEEDED"]
+    # the failed partition shows failed, the good ones materialised
+    st = dev.partition_statuses("gps_fixes")
+    assert "veh-b.nofix" in st["failedPartitions"] and "veh-b.nofix" not in st["materializedPartitions"]
+    assert {"veh-a.good1", "veh-a.good2"} <= set(st["materializedPartitions"])
+    # the step failure is the check's sentence
+    fails = [e for e in dev.run_events(by_key["veh-b.nofix"]["runId"])
+             if e["__typename"] == "ExecutionStepFailureEvent"]
+    assert fails and fails[0]["error"]["message"].strip().endswith(sentence)
+
+    # nothing of the failed mission in the catalog; its missions row says why
+    for t in ("gps_fixes", "frames_1hz", "power_1hz", "duty_cycle", "mission_summary", "rejects"):
+        assert _sql(dev, f"select count(*) from {t} where mission_id = 'nofix'") == [(0,)], t
+        assert _sql(dev, f"select count(*) from {t} where mission_id = 'good1'")[0][0] > 0, t
+    ((status, error),) = _sql(dev, "select status, error from missions where mission_id = 'nofix'")
+    assert status == "error" and sentence in error
+
+    # the refused folder, with its reason, in the landing asset's metadata
+    d = dev.gql("""{ assetNodeOrError(assetKey: {path: ["landing"]}) { ... on AssetNode {
+        assetObservations(limit: 1) { metadataEntries { label ... on MarkdownMetadataEntry { mdStr }
+                                                         ... on IntMetadataEntry { intValue } } } } } }""")
+    (obs,) = d["assetNodeOrError"]["assetObservations"]
+    md = {e["label"]: e.get("mdStr", e.get("intValue")) for e in obs["metadataEntries"]}
+    assert md["refused"] == 1 and md["missions"] == 3
+    assert "| bad id! | invalid vehicle_id 'bad id!'" in md["refused_folders"]
