@@ -253,6 +253,21 @@ def missions(context: dg.AssetExecutionContext, landing: LandingResource, gps_fi
                        [schema_check("missions", row)])
 
 
-MISSION_ASSETS = [gps, can, rejects, frames, power_1hz, mission_aggregates, missions]
 TABLE_ASSETS = [*GPS_TABLES, *CAN_TABLES, "rejects", "frames_1hz", "alignment", "power_1hz", *AGG_TABLES,
                 "missions"]
+
+
+@dg.asset(partitions_def=missions_partitions, group_name=GROUP, kinds={"delta"}, deps=TABLE_ASSETS)
+def published(context: dg.AssetExecutionContext, lake: LakeResource):
+    """Makes the tables this run wrote for the mission visible, all at once, in one commit to the
+    lake's publish log (``mobility.lake.Lake.publish``). Until then they are staged under the run's
+    id and no reader sees them; a run that fails, or whose blocking check fails, never gets here,
+    so the mission keeps its previous state, whole. Runs last; a partial run (some assets only)
+    publishes what it wrote when it includes this asset."""
+    v, m = ids(context)
+    out = lake.lake().publish(v, m, context.run_id, clear_others=False)
+    return dg.MaterializeResult(metadata={"version": dg.MetadataValue.text(out["version"]),
+                                          "tables": dg.MetadataValue.json(out["tables"])})
+
+
+MISSION_ASSETS = [gps, can, rejects, frames, power_1hz, mission_aggregates, missions, published]

@@ -48,15 +48,20 @@ class LakeResource(dg.ConfigurableResource):
 
     root: str
 
+    def setup_for_execution(self, context) -> None:
+        self._run_id = getattr(context, "run_id", None)  # what this run's writes are staged under
+
     def lake(self) -> Lake:
         return Lake(self.root)
 
     def chunk_writer(self, table: str, vehicle_id: str, mission_id: str) -> ChunkWriter:
-        """A callback that streams a long table (``can_signals``) into the lake chunk by chunk;
-        the step returns its ``.written`` as the asset's value (``resources.io_manager``)."""
+        """A callback that streams a long table (``can_signals``) into the lake chunk by chunk,
+        staged under the run's id like the IO manager's writes; the step returns its ``.written``
+        as the asset's value (``resources.io_manager``)."""
         from mobility.schemas import TABLES
 
-        return ChunkWriter(self.lake(), table, vehicle_id, mission_id, TABLES[table])
+        return ChunkWriter(self.lake(), table, vehicle_id, mission_id, TABLES[table],
+                           version=getattr(self, "_run_id", None))
 
     def rebuild_catalog(self) -> dict:
         from mobility.catalog import rebuild_catalog

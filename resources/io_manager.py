@@ -12,6 +12,10 @@ partition key ``<vehicle_id>.<mission_id>``.
   (``can_signals``) is streamed into the lake by the step itself through a :class:`ChunkWriter`
   (``Lake.write_chunks``); the step returns the writer's :class:`WrittenTable` and
   ``handle_output`` only records it.
+- Staging: every write is staged under the run's id (``Lake.write(..., version=run_id)``),
+  invisible to readers until the run's last asset, ``published``, makes all of them current in
+  one commit (``Lake.publish``); reads in the run see the run's own staged tables first
+  (``Lake.read(..., version=run_id)``), else the published ones.
 - ``load_input``: the mission's rows, without ``vehicle_id`` / ``mission_id``. A parameter typed as
   a record class with ``from_dict`` (``mobility.clock.Alignment``) gets that record, made from the
   table's one row: what crosses asset boundaries is typed.
@@ -37,6 +41,15 @@ def _table_and_ids(context: dg.OutputContext | dg.InputContext) -> tuple[str, st
     return context.asset_key.path[-1], v, m
 
 
+def _run_id(context) -> str | None:
+    """The run's id: the version this run's writes are staged under (None outside a run)."""
+    try:
+        return context.run_id
+    except Exception:  # noqa: BLE001 - e.g. an InputContext built without a step
+        step = getattr(context, "step_context", None)
+        return getattr(step, "run_id", None)
+
+
 @dataclass(frozen=True)
 class WrittenTable:
     """A table a step streamed into the lake itself: where, how many rows, its first rows (for
@@ -52,8 +65,10 @@ class ChunkWriter:
     mission's rows of ``table`` (``Lake.write_chunks``, at most a chunk in memory); then
     ``writer.written`` describes what was written. Not called at all = an empty table."""
 
-    def __init__(self, lake: Lake, table: str, vehicle_id: str, mission_id: str, schema: dict):
+    def __init__(self, lake: Lake, table: str, vehicle_id: str, mission_id: str, schema: dict,
+                 version: str | None = None):
         self.lake, self.table, self.v, self.m, self.schema = lake, table, vehicle_id, mission_id, schema
+        self.version = version
         self._written: WrittenTable | None = None
 
     def __call__(self, chunks) -> str:
@@ -68,7 +83,8 @@ class ChunkWriter:
                 rows += c.height
                 yield c
 
-        path = self.lake.write_chunks(self.table, self.v, self.m, peek(chunks), self.schema)
+        path = self.lake.write_chunks(self.table, self.v, self.m, peek(chunks), self.schema,
+                                      version=self.version)
         self._written = WrittenTable(path, rows, head[0] if head else pl.DataFrame(schema=self.schema))
         return path
 
@@ -98,13 +114,13 @@ class LakeIOManager(dg.ConfigurableIOManager):
             raise TypeError(f"{context.asset_key.to_user_string()}: the lake stores polars DataFrames, "
                             f"got {type(obj).__name__}")
         table, v, m = _table_and_ids(context)
-        path = self.lake().write(table, v, m, obj)
+        path = self.lake().write(table, v, m, obj, version=_run_id(context))
         context.add_output_metadata({"path": dg.MetadataValue.path(path),
                                      "dagster/row_count": dg.MetadataValue.int(obj.height)})
 
     def load_input(self, context: dg.InputContext):
         table, v, m = _table_and_ids(context)
-        df = self.lake().read(table, v, m)
+        df = self.lake().read(table, v, m, version=_run_id(context))
         df = df.drop([c for c in ID_COLUMNS if c in df.columns])
         typ = getattr(context.dagster_type, "typing_type", None)
         if isinstance(typ, type) and typ is not pl.DataFrame and hasattr(typ, "from_dict"):

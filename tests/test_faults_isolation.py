@@ -79,11 +79,11 @@ def faults(monkeypatch):
             time.sleep(3600)
         return real_frames(gps, cfg, can)
 
-    def write(self, table, vehicle_id, mission_id, df):
+    def write(self, table, vehicle_id, mission_id, df, **kw):
         if vehicle_id == "g-diskfull" and table == "power_1hz":
             path = self.path(table, vehicle_id, mission_id)
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), path)
-        return real_write(self, table, vehicle_id, mission_id, df)
+        return real_write(self, table, vehicle_id, mission_id, df, **kw)
 
     monkeypatch.setattr(pipeline_mod, "stage_power", stage_power)
     monkeypatch.setattr(pipeline_mod, "stage_frames", stage_frames)
