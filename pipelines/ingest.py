@@ -166,7 +166,8 @@ def error_message(result, where: str | Path = "") -> str:
             lines = [x for x in (err.message or "").strip().splitlines() if x.strip()]
             msg = lines[0].strip() if lines else err.cls_name  # the first line says what (then context)
             for cls in ("mobility.errors.InputError", "InputError", "pipelines.ingest.MissionTimeout",
-                        "MissionTimeout"):
+                        "MissionTimeout",  # bad input re-raised by the assets as dg.Failure(its sentence)
+                        "dagster._core.definitions.events.Failure", "Failure"):
                 if msg.startswith(cls + ": "):
                     return msg[len(cls) + 2:]
             os_err = OS_ERROR_RE.match(msg.split(": ", 1)[1] if msg.startswith(err.cls_name + ": ") else msg)
