@@ -36,8 +36,9 @@ def _run(defs, instance, key, job="ingest_mission"):
     # what the UI's "Materialize" launches: the implicit asset job over a selection of assets
     return defs.resolve_implicit_global_asset_job_def().execute_in_process(
         partition_key=key, instance=instance, raise_on_error=False,
-        asset_selection=[dg.AssetKey("gps_fixes"), dg.AssetKey("can_signals"), dg.AssetKey("rejects"),
-                         dg.AssetKey("frames_1hz"), dg.AssetKey("missions")])
+        asset_selection=[dg.AssetKey(k) for k in (  # whole steps: a multi-asset is not subsettable
+            "gps_fixes", "rejects_nmea", "gps_meta", "can_signals", "can_inputs", "can_meta",
+            "rejects_can", "rejects", "frames_1hz", "alignment", "missions")])
 
 
 @pytest.mark.slow
