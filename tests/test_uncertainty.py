@@ -144,10 +144,10 @@ def test_duty_cycle_intervals_and_reproducible_draws(patrols):
     # the draws are seeded: the aggregates again from the same frames give the same σ
     from mobility.pipeline import stage_aggregates
 
-    again = stage_aggregates(out["frames_1hz"], out["power_1hz"], out["config"], out["alignment"], out["info"])
+    again = stage_aggregates(out["frames_1hz"], out["power_1hz"], out["config"], out["alignment_record"], out["info"])
     assert again["mission_summary"]["positive_energy_sigma_kwh"][0] == out["mission_summary"][
         "positive_energy_sigma_kwh"][0]
     # with no draws asked for, no σ (and no cost)
     cfg0 = dataclasses.replace(out["config"], uncertainty_draws=0)
-    none = stage_aggregates(out["frames_1hz"], out["power_1hz"], cfg0, out["alignment"], out["info"])
+    none = stage_aggregates(out["frames_1hz"], out["power_1hz"], cfg0, out["alignment_record"], out["info"])
     assert none["mission_summary"]["positive_energy_sigma_kwh"][0] is None
