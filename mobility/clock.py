@@ -606,7 +606,9 @@ def align(gps: GpsSpeeds, can: CanTiming | None, *, gps_lag_s: float, gps_lag_so
         if np.isfinite(fit.lag_s) and fit.confidence >= MIN_LAG_CONFIDENCE:
             lag.use(fit, "auto")
         else:
-            lag.fit, lag.note = fit, f"lag estimate not trusted ({fit}); default used"
+            lag.fit, lag.note = fit, (f"lag estimate {fit.lag_s:.2f} s ± {fit.stderr_s:.2f} s from {fit.n} s of "
+                                      f"speed (confidence {fit.confidence:.2f} < {MIN_LAG_CONFIDENCE}) not "
+                                      "trusted; default used")
     return _alignment(lag, clock, can, can_note)
 
 

@@ -882,7 +882,8 @@ their own GNSS time (not the arrival time of an NMEA sentence, the thesis' 2 s).
 def is_can_gnss(fixes: pl.DataFrame) -> bool:
     """True for ``gps_fixes`` built from GNSS on the CAN bus (``mobility.can.gnss``): they carry the
     logger time of each epoch (``t_log_s``) and the receiver's id."""
-    return fixes is not None and {"t_log_s", "receiver"} <= set(fixes.columns)
+    return (fixes is not None and {"t_log_s", "receiver"} <= set(fixes.columns)
+            and fixes.height > 0 and fixes["receiver"].null_count() < fixes.height)
 
 
 def frames_warnings(info: dict, alignment: Alignment, cfg: MissionConfig) -> list[str]:

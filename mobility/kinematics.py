@@ -643,7 +643,7 @@ def params_to_info(p: dict) -> dict:
 
 def params_from_info(info: dict) -> dict | None:
     """The hyper-parameters back from the info (None if the frames used no smoother)."""
-    p = {k[4:]: v for k, v in (info or {}).items() if k.startswith("kin_")}
+    p = {k[4:]: v for k, v in (info or {}).items() if k.startswith("kin_") and v is not None}
     return p if all(k in p for k in PARAM_KEYS) else None
 
 

@@ -66,8 +66,8 @@ import polars as pl
 
 from mobility.config import check_id
 
-TABLE_RE = re.compile(r"^[a-z][a-z0-9_]{0,63}$")
-VERSION_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,79}$")
+TABLE_RE = re.compile(r"[a-z][a-z0-9_]{0,63}")  # always fullmatch (a trailing \n passes $)
+VERSION_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,79}")
 ID_COLUMNS = ("vehicle_id", "mission_id")
 VERSION_COL = "_version"
 PUBLISHED = "_published"
@@ -77,6 +77,7 @@ PUBLISHED_SCHEMA = {
     "table_name": pl.String, "vehicle_id": pl.String, "mission_id": pl.String,
     "version": pl.String, "state": pl.String, "published_at": pl.Datetime("us"),
     "publish_id": pl.String,
+    "columns": pl.String,  # JSON list of the columns the version wrote (the table's schema is a union)
 }
 _UNSIGNED = {pl.UInt8: pl.Int16, pl.UInt16: pl.Int32, pl.UInt32: pl.Int64, pl.UInt64: pl.Int64}
 COMMIT_RETRIES = 20
@@ -88,7 +89,7 @@ def _is_remote(root: str) -> bool:
 
 def check_table(table: str) -> str:
     """Table names are lower-case identifiers (``[a-z][a-z0-9_]*``): no path tricks."""
-    if not isinstance(table, str) or not TABLE_RE.match(table):
+    if not isinstance(table, str) or not TABLE_RE.fullmatch(table):
         from mobility.errors import InputError
 
         raise InputError(None, f"invalid table name {table!r}: must match [a-z][a-z0-9_]{{0,63}}")
@@ -96,7 +97,7 @@ def check_table(table: str) -> str:
 
 
 def check_version(version: str) -> str:
-    if not isinstance(version, str) or not VERSION_RE.match(version):
+    if not isinstance(version, str) or not VERSION_RE.fullmatch(version):
         from mobility.errors import InputError
 
         raise InputError(None, f"invalid version {version!r}: must match [A-Za-z0-9][A-Za-z0-9_-]{{0,79}}")
@@ -202,11 +203,12 @@ class Lake:
         version = new_version() if publish_now else check_version(version)
         out = _with_ids(df, vehicle_id, mission_id).with_columns(
             pl.lit(version, dtype=pl.String).alias(VERSION_COL))
+        cols = list(df.columns)
         if not publish_now:  # the marker first: rows of a version without marker or publish are orphans
-            self._write_marker(version, table, vehicle_id, mission_id, out.height)
+            self._write_marker(version, table, vehicle_id, mission_id, out.height, cols)
         self._append(table, out)
         if publish_now:
-            self._publish_rows([(table, vehicle_id, mission_id, version, "published")])
+            self._publish_rows([(table, vehicle_id, mission_id, version, "published", cols)])
         return self.uri(table)
 
     def write_chunks(self, table: str, vehicle_id: str, mission_id: str, chunks, schema: dict, *,
@@ -239,14 +241,15 @@ class Lake:
                 yield from out.to_arrow().to_batches()
 
         arrow_schema = target.to_arrow().schema
+        cols = list(schema)
         if not publish_now:
-            self._write_marker(version, table, vehicle_id, mission_id, -1)
+            self._write_marker(version, table, vehicle_id, mission_id, -1, cols)
         reader = pa.RecordBatchReader.from_batches(arrow_schema, batches())
         write_deltalake(dt if dt is not None else self.uri(table), reader, mode="append",
                         schema_mode="merge" if evolve else None,
                         storage_options=None if dt is not None else (self.storage_options or None))
         if publish_now:
-            self._publish_rows([(table, vehicle_id, mission_id, version, "published")])
+            self._publish_rows([(table, vehicle_id, mission_id, version, "published", cols)])
         return self.uri(table)
 
     def _append(self, table: str, out: pl.DataFrame) -> None:
@@ -267,12 +270,13 @@ class Lake:
                 time.sleep(0.01 * (attempt + 1))
         raise last  # type: ignore[misc]
 
-    def _write_marker(self, version: str, table: str, v: str, m: str, rows: int) -> None:
+    def _write_marker(self, version: str, table: str, v: str, m: str, rows: int,
+                      columns: list[str] | None = None) -> None:
         d = f"{self.root}/{STAGING}/{version}"
         self.fs.makedirs(d, exist_ok=True)
         with self.fs.open(f"{d}/{table}.{v}.{m}.json", "w") as f:
             f.write(json.dumps({"table": table, "vehicle_id": v, "mission_id": m, "rows": rows,
-                                "written_at_us": _now_us()}))
+                                "columns": _own_columns(columns), "written_at_us": _now_us()}))
 
     def _markers(self, version: str) -> list[dict]:
         d = f"{self.root}/{STAGING}/{check_version(version)}"
@@ -292,8 +296,12 @@ class Lake:
 
     def staged(self, vehicle_id: str, mission_id: str, version: str) -> list[str]:
         """The tables staged for this mission under ``version`` (not yet published)."""
-        return sorted(mk["table"] for mk in self._markers(version)
-                      if mk["vehicle_id"] == vehicle_id and mk["mission_id"] == mission_id)
+        return sorted(self._staged_columns(vehicle_id, mission_id, version))
+
+    def _staged_columns(self, vehicle_id: str, mission_id: str, version: str) -> dict[str, list[str] | None]:
+        """table -> the columns it staged for this mission under ``version`` (None: not recorded)."""
+        return {mk["table"]: mk.get("columns") for mk in self._markers(version)
+                if mk["vehicle_id"] == vehicle_id and mk["mission_id"] == mission_id}
 
     def publish(self, vehicle_id: str, mission_id: str, version: str, *, clear_others: bool = True,
                 tables: list[str] | None = None) -> dict:
@@ -306,14 +314,15 @@ class Lake:
         check_id(vehicle_id, "vehicle_id")
         check_id(mission_id, "mission_id")
         check_version(version)
-        staged = tables if tables is not None else self.staged(vehicle_id, mission_id, version)
+        marks = self._staged_columns(vehicle_id, mission_id, version)
+        staged = tables if tables is not None else sorted(marks)
         for t in staged:
             check_table(t)
         cleared = []
         if clear_others:
             cur = self.current(vehicle_id=vehicle_id, mission_id=mission_id)
             cleared = sorted(set(cur["table_name"].to_list()) - set(staged))
-        rows = [(t, vehicle_id, mission_id, version, "published") for t in staged]
+        rows = [(t, vehicle_id, mission_id, version, "published", marks.get(t)) for t in staged]
         rows += [(t, vehicle_id, mission_id, "", "deleted") for t in cleared]
         if rows:
             self._publish_rows(rows)
@@ -345,14 +354,17 @@ class Lake:
         except (FileNotFoundError, OSError):
             pass
 
-    def _publish_rows(self, rows: list[tuple[str, str, str, str, str]]) -> None:
+    def _publish_rows(self, rows: list[tuple]) -> None:
+        """Append (table, v, m, version, state[, columns]) rows to the publish log in one commit."""
         now = _now_us()
         df = pl.DataFrame(
             {"table_name": [r[0] for r in rows], "vehicle_id": [r[1] for r in rows],
              "mission_id": [r[2] for r in rows], "version": [r[3] for r in rows],
              "state": [r[4] for r in rows],
              "published_at": pl.Series([now] * len(rows), dtype=pl.Int64).cast(pl.Datetime("us")),
-             "publish_id": [uuid.uuid4().hex for _ in rows]},
+             "publish_id": [uuid.uuid4().hex for _ in rows],
+             "columns": [json.dumps(_own_columns(r[5])) if len(r) > 5 and r[5] is not None else None
+                         for r in rows]},
             schema=PUBLISHED_SCHEMA)
         self._append(PUBLISHED, df)
 
@@ -381,7 +393,8 @@ class Lake:
         dt = self._delta(PUBLISHED)
         if dt is None:
             return pl.DataFrame(schema={k: PUBLISHED_SCHEMA[k] for k in
-                                        ("table_name", "vehicle_id", "mission_id", "version", "published_at")})
+                                        ("table_name", "vehicle_id", "mission_id", "version", "published_at",
+                                         "columns")})
         lf = pl.scan_delta(dt)
         if table is not None:
             lf = lf.filter(pl.col("table_name") == table)
@@ -392,8 +405,15 @@ class Lake:
         return _current_of(lf).collect()
 
     def _current_version(self, table: str, v: str, m: str) -> str | None:
+        return self._current_entry(table, v, m)[0]
+
+    def _current_entry(self, table: str, v: str, m: str) -> tuple[str | None, list[str] | None]:
+        """(current version, the columns it wrote or None if not recorded) of a (table, mission)."""
         cur = self.current(table, v, m)
-        return cur["version"][0] if cur.height else None
+        if not cur.height:
+            return None, None
+        cols = cur["columns"][0] if "columns" in cur.columns else None
+        return cur["version"][0], (json.loads(cols) if cols else None)
 
     def read(self, table: str, vehicle_id: str, mission_id: str, *, version: str | None = None) -> pl.DataFrame:
         """One mission's rows of ``table``: the current ones, or with ``version`` the rows staged
@@ -402,17 +422,22 @@ class Lake:
         check_table(table)
         check_id(vehicle_id, "vehicle_id")
         check_id(mission_id, "mission_id")
-        ver = None
-        if version is not None and table in self.staged(vehicle_id, mission_id, check_version(version)):
-            ver = version
+        ver, cols = None, None
+        if version is not None:
+            marks = self._staged_columns(vehicle_id, mission_id, check_version(version))
+            if table in marks:
+                ver, cols = version, marks[table]
         if ver is None:
-            ver = self._current_version(table, vehicle_id, mission_id)
+            ver, cols = self._current_entry(table, vehicle_id, mission_id)
         dt = self._delta(table) if ver is not None else None
         if dt is None:
             raise FileNotFoundError(f"{self.uri(table)}: no rows of {vehicle_id}/{mission_id}")
         df = (pl.scan_delta(dt).filter((pl.col("vehicle_id") == vehicle_id) & (pl.col("mission_id") == mission_id)
                                        & (pl.col(VERSION_COL) == ver)).collect())
-        return _restore(df.drop(VERSION_COL), table)
+        df = df.drop(VERSION_COL)
+        if cols is not None:  # the columns this version wrote, not the union every mission made
+            df = df.select(*[c for c in ID_COLUMNS if c in df.columns], *[c for c in cols if c in df.columns])
+        return _restore(df, table)
 
     def exists(self, table: str, vehicle_id: str, mission_id: str) -> bool:
         return self._current_version(check_table(table), vehicle_id, mission_id) is not None
@@ -439,7 +464,7 @@ class Lake:
         except FileNotFoundError:
             return []
         names = sorted(p.rstrip("/").rsplit("/", 1)[-1] for p in entries)
-        return [t for t in names if TABLE_RE.match(t) and self.fs.exists(f"{self.root}/{t}/_delta_log")]
+        return [t for t in names if TABLE_RE.fullmatch(t) and self.fs.exists(f"{self.root}/{t}/_delta_log")]
 
     def missions(self, table: str) -> list[tuple[str, str]]:
         """(vehicle_id, mission_id) of every mission that shows rows in ``table`` (sorted)."""
@@ -583,7 +608,7 @@ class Lake:
         except FileNotFoundError:
             return
         for ver in versions:
-            if not VERSION_RE.match(ver):
+            if not VERSION_RE.fullmatch(ver):
                 continue
             for mk in self._markers(ver):
                 if mk.get("written_at_us", 0) < cutoff_us:
@@ -595,11 +620,21 @@ def _current_of(lf: pl.LazyFrame) -> pl.LazyFrame:
     """The last published or deleted row per (table_name, vehicle_id, mission_id); abandoned rows
     never count; deleted keys are dropped."""
     key = ["table_name", "vehicle_id", "mission_id"]
+    names = lf.collect_schema().names()  # lakes published before the log recorded columns lack it
     return (lf.filter(pl.col("state") != "abandoned")
             .sort("published_at", "publish_id")
-            .group_by(key).agg(pl.col("version").last(), pl.col("state").last(), pl.col("published_at").last())
+            .group_by(key).agg(pl.col("version").last(), pl.col("state").last(), pl.col("published_at").last(),
+                               *([pl.col("columns").last()] if "columns" in names else []))
             .filter(pl.col("state") == "published")
-            .select(*key, "version", "published_at"))
+            .select(*key, "version", "published_at", pl.col("columns") if "columns" in names
+                    else pl.lit(None, dtype=pl.String).alias("columns")))
+
+
+def _own_columns(columns: list[str] | None) -> list[str] | None:
+    """A version's own columns as the log records them (without the ids and ``_version``)."""
+    if columns is None:
+        return None
+    return [c for c in columns if c not in ID_COLUMNS and c != VERSION_COL]
 
 
 def _with_ids(df: pl.DataFrame, v: str, m: str) -> pl.DataFrame:

@@ -53,7 +53,7 @@ def test_ids_with_path_tricks_are_refused(tmp_path, bad):
     assert not any(tmp_path.iterdir())  # nothing written
 
 
-@pytest.mark.parametrize("bad", ["../t", "T", "a/b", "fleet.duckdb", ""])
+@pytest.mark.parametrize("bad", ["../t", "T", "a/b", "fleet.duckdb", "", "t1\n"])
 def test_bad_table_names_are_refused(tmp_path, bad):
     with pytest.raises(InputError):
         Lake(str(tmp_path)).path(bad, "v1", "m1")
@@ -314,3 +314,23 @@ def test_rebuild_keeps_the_publish_log_short(tmp_path):
     assert len(lake.snapshot("_published").files) == 1
     con = connect(str(tmp_path))
     assert con.execute("SELECT count(DISTINCT mission_id), count(*) FROM duty_cycle").fetchone() == (70, 210)
+
+
+def test_a_mission_reads_back_the_columns_it_wrote_not_the_union(tmp_path):
+    # A Delta table's schema is the union over missions: gps_fixes from CAN GNSS carry t_log_s and
+    # receiver, NMEA fixes do not. Read back, an NMEA mission must not gain those columns as nulls
+    # (frames.is_can_gnss, params_from_info and others decide by which columns are present).
+    lk = Lake(str(tmp_path / "lake"))
+    can = pl.DataFrame({"utc_s": [1.0, 2.0], "t_log_s": [0.5, 1.5], "receiver": ["css", "css"]})
+    nmea = pl.DataFrame({"utc_s": [1.0, 2.0], "hdop": [0.9, 1.1]})
+    lk.write("gps_fixes", "car", "can-gnss", can)
+    lk.write("gps_fixes", "car", "nmea", nmea, version="run1")
+    assert lk.read("gps_fixes", "car", "nmea", version="run1").columns == ["vehicle_id", "mission_id", "utc_s", "hdop"]
+    lk.publish("car", "nmea", "run1")
+    assert lk.read("gps_fixes", "car", "nmea").columns == ["vehicle_id", "mission_id", "utc_s", "hdop"]
+    assert lk.read("gps_fixes", "car", "can-gnss").columns == ["vehicle_id", "mission_id", "utc_s", "t_log_s",
+                                                              "receiver"]
+    # the catalog shows the union (NULL where a mission did not write the column)
+    rebuild_catalog(str(tmp_path / "lake"))
+    con = connect(str(tmp_path / "lake"))
+    assert con.execute("select count(*) from gps_fixes where receiver is null").fetchone()[0] == 2

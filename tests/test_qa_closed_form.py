@@ -260,9 +260,6 @@ def test_grade_drag_given_density(lake):
     assert s["peak20_avg_p_grade_kw"] == pytest.approx(15.660, rel=1e-3)
 
 
-@pytest.mark.xfail(reason="KNOWN REGRESSION (session 2, found after landing closed): through ingest the "
-                   "c-accel mission's second 25 is missing from the joined lake tables although "
-                   "run_mission gives it; see the closing note of session 2", strict=False)
 def test_constant_acceleration_inertia_and_lag(lake):
     # (c) Eq. 10-11, Sec. 4.3.9: speed_mps(t) = v_gps(t + 2 s); without CAN the gear is unknown and
     # γ = 0 (MODEL.md: "γ = 0 without a drivetrain model"), so P_inertia = m·a·V = 2.12844·V kW at a = 1
