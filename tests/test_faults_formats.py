@@ -226,3 +226,18 @@ def test_truncated_gzip_nmea_keeps_its_epochs_and_says_so(tmp_path, nmea_track):
     assert r.stats["lines"] == r.stats["lines_used"] + r.rejects.height
     assert r.rejects["reason"].to_list()[-1] == "truncated gzip stream (cut-off last line)"
     assert any("truncated gzip stream" in w and "lost" in w for w in r.stats["warnings"])
+
+
+def test_a_decoded_mf4_is_refused_as_not_a_bus_log(tmp_path):
+    # A measurement MF4 of physical signals (what CSS's MF4 decoders write next to the raw log, here
+    # written by asammdf itself) holds no CAN_DataFrame group: one sentence saying so, not "empty or
+    # truncated" (which it is not).
+    from asammdf import MDF, Signal
+
+    t = np.arange(0.0, 10.0, 0.1)
+    mdf = MDF(version="4.10")
+    mdf.append([Signal(np.sin(t), t, name="EngineSpeed", unit="rpm"), Signal(t * 2, t, name="WheelSpeed", unit="km/h")])
+    path = tmp_path / "decoded.mf4"
+    mdf.save(path, overwrite=True)
+    with pytest.raises(InputError, match=r"decoded\.mf4: an MF4 without CAN bus logging .*not a raw CAN log"):
+        read_frames(path)

@@ -64,7 +64,13 @@ def _iter_mf4(path: Path, source: str, chunk_records: int) -> Iterator[Chunk]:
         info = {"start_time_utc": start}
         said = False
         total = 0
-        for gi, kind, n_records in _can_groups(mdf):
+        groups = list(_can_groups(mdf))
+        if not groups and not any(g.channel_group.flags & _bus_event_flag() for g in mdf.groups):
+            n_ch = sum(len(g.channels) for g in mdf.groups)
+            raise InputError(path, f"an MF4 without CAN bus logging (no CAN_DataFrame channel group; "
+                                   f"{len(mdf.groups)} groups of {n_ch} signal channels): a decoded or "
+                                   "measurement MF4, not a raw CAN log")
+        for gi, kind, n_records in groups:
             total += n_records
             got, why = 0, None
             for off in range(0, n_records, chunk_records):
@@ -169,6 +175,12 @@ def _open_mdf(path: Path):
         err = f"{type(e).__name__}: {e}"
     _collect_quietly()  # asammdf's half-built MDF4 complains in __del__; drop it now, silently
     raise InputError(path, f"cannot read MF4 file ({err[:300]})")
+
+
+def _bus_event_flag() -> int:
+    from asammdf.blocks.v4_constants import FLAG_CG_BUS_EVENT
+
+    return FLAG_CG_BUS_EVENT
 
 
 def _can_groups(mdf) -> Iterator[tuple[int, str, int]]:
