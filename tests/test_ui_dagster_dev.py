@@ -6,10 +6,10 @@ GraphQL API the browser UI calls, over a landing with good and bad missions:
 2. check results are per partition (the no-fix mission's ``has_valid_fix`` failed, the good ones'
    passed), the no-fix partition shows failed with the check's sentence, and none of its rows reach
    the catalog; its ``missions`` row says ``error`` with that sentence;
-3. the batch of runs gets exactly one catalog refresh, after its last run ended.
-
-Not here yet (in-process tests cover them: tests/test_sensor_after_runs.py for a UI-launched
-failure's ``missions`` row, tests/test_landing_watch.py for a removed mission).
+3. a run launched as the UI's *Materialize* does (the implicit asset job) over a mission whose
+   input is now bad fails with the input error's one sentence, and leaves a ``missions`` error row;
+4. each batch of runs gets exactly one catalog refresh, after its last run ended;
+5. a mission folder removed from the landing leaves the partitions, the lake and the catalog.
 
 Sensor ticks, the catalog's quiet period and the removal grace are shortened by environment
 variables (the same code paths, shorter waits); every wait polls with a deadline.
@@ -17,6 +17,7 @@ variables (the same code paths, shorter waits); every wait polls with a deadline
 from __future__ import annotations
 
 import datetime as dt
+import shutil
 import time
 
 import numpy as np
@@ -28,6 +29,8 @@ from mobility.catalog import connect
 
 pytestmark = pytest.mark.slow
 
+MISSION_ASSETS = ["gps_fixes", "can_signals", "rejects", "frames_1hz", "power_1hz", "duty_cycle", "exceedance",
+                  "mission_summary", "validation", "missions"]
 ENV = {"MOBILITY_SENSOR_INTERVAL_S": "5", "MOBILITY_CATALOG_QUIET_S": "8", "MOBILITY_REMOVE_GRACE_S": "0",
        "MOBILITY_MAX_RUNS_PER_TICK": "10"}
 TIMEOUT_S = 300
@@ -131,3 +134,44 @@ def test_1_sensor_batch_checks_per_partition_nothing_of_the_failed_mission_publi
     md = {e["label"]: e.get("mdStr", e.get("intValue")) for e in obs["metadataEntries"]}
     assert md["refused"] == 1 and md["missions"] == 3
     assert "| bad id! | invalid vehicle_id 'bad id!'" in md["refused_folders"]
+
+
+def test_2_a_ui_launched_failure_leaves_a_missions_error_row_and_one_refresh(ui):
+    dev = ui
+    dev.stop_sensor("landing_sensor")  # the UI user, not the sensor, runs the changed mission
+    toml = dev.landing / "veh-a" / "good2" / "mission.toml"
+    good = toml.read_text()
+    toml.write_text('vehicle = "no-such-vehicle"\nsite = "test-site"\n')
+    try:
+        run_id = dev.materialize([k for k in dev.asset_keys() if k not in ("fleet_catalog", "landing")], "veh-a.good2")
+        run = dev.wait_for(lambda: next((r for r in dev.runs() if r["runId"] == run_id and
+                                         r["status"] in ("SUCCESS", "FAILURE")), None), "the UI's run", TIMEOUT_S)
+        assert run["status"] == "FAILURE" and run["jobName"] == "__ASSET_JOB"
+        # the input error as one sentence naming the file
+        (fail, *_) = [e for e in dev.run_events(run_id) if e["__typename"] == "ExecutionStepFailureEvent"]
+        msg = fail["error"]["message"].strip()
+        assert msg.endswith(f"{toml}: unknown vehicle 'no-such-vehicle'; did you mean ['stryker-icv']?") or \
+            f"{toml}: unknown vehicle 'no-such-vehicle'" in msg.splitlines()[-1], msg
+        assert len(msg.splitlines()) == 1, msg
+        dev.wait_for(lambda: len(_refreshes(dev)) == 2 and _done(_refreshes(dev)),
+                     "the catalog refresh after the UI's run", TIMEOUT_S)
+        ((status, error),) = _sql(dev, "select status, error from missions where mission_id = 'good2'")
+        assert status == "error" and f"{toml}: unknown vehicle 'no-such-vehicle'" in error
+    finally:
+        toml.write_text(good)
+
+
+def test_3_a_removed_mission_leaves_partitions_lake_and_catalog(ui):
+    dev = ui
+    shutil.rmtree(dev.landing / "veh-a" / "good1")
+    dev.start_sensor("landing_sensor")
+    dev.wait_for(lambda: "veh-a.good1" not in dev.partition_keys(), "the partition's removal", TIMEOUT_S)
+    removal = dev.wait_for(lambda: next((r for r in dev.runs() if r["jobName"] == "fleet_rollup" and
+                                         r["tags"].get("mobility/reason") == "missions removed" and
+                                         r["status"] == "SUCCESS"), None), "the refresh after the removal",
+                           TIMEOUT_S)
+    assert removal["tags"]["dagster/sensor_name"] == "landing_sensor"
+    for t in ("gps_fixes", "power_1hz", "missions", "mission_summary"):
+        assert _sql(dev, f"select count(*) from {t} where mission_id = 'good1'") == [(0,)], t
+    assert _sql(dev, "select count(*) from missions where mission_id = 'nofix'") == [(1,)]
+    assert "veh-b.nofix" in dev.partition_keys() and "veh-a.good2" in dev.partition_keys()
