@@ -269,6 +269,9 @@ def ingest(landing: str | Path, lake: str | Path, *, force: bool = False, progre
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="mission", file=sys.stderr, dynamic_ncols=True)
+    # warnings go live to stderr while the ingest runs only when the report (stdout, which lists
+    # them at the end) is not on the same terminal: a person reading the console sees each once
+    live_warnings = not (sys.stdout.isatty() and sys.stderr.isatty())
     for m in todo:
         if bar:
             bar.set_description(m.key)
@@ -286,8 +289,9 @@ def ingest(landing: str | Path, lake: str | Path, *, force: bool = False, progre
             ws = _mission_warnings(lk, m)
             if ws:
                 summary.warnings[m.key] = ws
-                for w in ws:
-                    print(f"mobility: warning: {m.key}: {w}", file=sys.stderr)
+                if live_warnings:  # the report on stdout lists them too: once on a terminal
+                    for w in ws:
+                        print(f"mobility: warning: {m.key}: {w}", file=sys.stderr)
         else:
             summary.failed[m.key] = msg
             problem = record_failure(lake, m, msg)
