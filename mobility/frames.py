@@ -359,7 +359,7 @@ POLL_MIN_SPACING_S = 1.5  # an input sampled more sparsely than this is "polled"
 POLL_MAX_GAP_S = 15.0  # ... and filled between two polls at most this far apart
 
 
-def _fill_polled(agg: pl.DataFrame, c: pl.DataFrame) -> tuple[pl.DataFrame, dict[str, int]]:
+def _fill_polled(c: pl.DataFrame) -> tuple[pl.DataFrame, dict[str, int]]:
     """Per-second means of polled inputs (median sample spacing > ``POLL_MIN_SPACING_S``) filled in
     the seconds between two polls by linear interpolation in UTC, where the two polls are at most
     min(2.5 × the median spacing, ``POLL_MAX_GAP_S``) apart: an OBD-II logger asking 28 PIDs in
@@ -377,7 +377,7 @@ def _fill_polled(agg: pl.DataFrame, c: pl.DataFrame) -> tuple[pl.DataFrame, dict
             continue
         max_gap = min(2.5 * spacing, POLL_MAX_GAP_S)
         secs = np.arange(np.ceil(u[0]), np.floor(u[-1]) + 1).astype(np.int64)
-        have = set(agg.filter(pl.col("input") == inp)["sec"].to_list())
+        have = set(s["sec"].unique().to_list())  # the seconds that have a sample of the input
         j = np.searchsorted(u, secs, side="right")
         ok = (j > 0) & (j < len(u))
         ok[ok] &= (u[j[ok]] - u[j[ok] - 1]) <= max_gap
@@ -387,7 +387,7 @@ def _fill_polled(agg: pl.DataFrame, c: pl.DataFrame) -> tuple[pl.DataFrame, dict
         rows.append(pl.DataFrame({"sec": secs[ok], "input": inp, "mean": np.interp(secs[ok], u, v)}))
         counts[inp] = int(ok.sum())
     if not rows:
-        return agg.clear().select("sec", "input", "mean"), counts
+        return pl.DataFrame(schema={"sec": pl.Int64, "input": pl.String, "mean": pl.Float64}), counts
     return pl.concat(rows), counts
 
 
@@ -398,26 +398,28 @@ def can_to_1hz(can: pl.DataFrame, offset_s: float, drift: float, vehicle, radius
     c = can.with_columns(
         (pl.lit(offset_s) + pl.col("t_log_s") / drift + 0.5).floor().cast(pl.Int64).alias("sec"),
         (pl.lit(offset_s) + pl.col("t_log_s") / drift).alias("_u"))
-    agg = c.group_by(["sec", "input"]).agg(
-        pl.col("value").mean().alias("mean"), pl.col("value").min().alias("min"),
-        pl.col("value").max().alias("max"), pl.col("value").median().alias("median"))
-    filled, _counts = _fill_polled(agg, c)
-    if filled.height:
-        agg = pl.concat([agg.with_columns(pl.lit(False).alias("filled")),
-                         filled.with_columns(pl.col("mean").alias("min"), pl.col("mean").alias("max"),
-                                             pl.col("mean").alias("median"), pl.lit(True).alias("filled"))
-                         .select(agg.columns + ["filled"])], how="vertical_relaxed")
-    secs = agg.select("sec").unique().sort("sec")
+    filled, _counts = _fill_polled(c)
+    secs = pl.concat([c.select("sec"), filled.select("sec")]).unique().sort("sec")
 
     def col(inp, stat="mean"):
-        return agg.filter(pl.col("input") == inp).select("sec", pl.col(stat).alias(inp))
+        # one input at a time, only the statistic it needs: the group-by's memory is one input's
+        # samples, not every input's with four statistics (issue 15); the same rows, in the same
+        # order, per (second, input) as one group-by over all inputs. Filled seconds of a polled
+        # input (none of its samples) carry the interpolated value for every statistic.
+        g = c.filter(pl.col("input") == inp).select("sec", "value")
+        out = (g.group_by("sec").agg(getattr(pl.col("value"), stat)().alias(inp)) if g.height
+               else pl.DataFrame(schema={"sec": pl.Int64, inp: pl.Float64}))
+        f = filled.filter(pl.col("input") == inp)
+        if f.height:
+            out = pl.concat([out, f.select("sec", pl.col("mean").alias(inp))], how="vertical_relaxed")
+        return out
 
     out = secs
     for inp in ("engine_speed_rpm", "engine_torque_nm", "engine_torque_pct", "vehicle_speed_mps", "drawbar_n"):
         out = out.join(col(inp), on="sec", how="left")
     if filled.height:
-        fl = (agg.filter(pl.col("filled")).group_by("sec")
-              .agg(pl.col("input").sort().str.join(",").alias("can_filled")))
+        fl = (filled.group_by("sec")
+              .agg(pl.col("input").cast(pl.String).sort().str.join(",").alias("can_filled")))
         out = out.join(fl, on="sec", how="left")
     else:
         out = out.with_columns(pl.lit(None, dtype=pl.String).alias("can_filled"))
@@ -753,7 +755,7 @@ def can_timing(can_inputs: pl.DataFrame | None, gnss_pairs: pl.DataFrame | None,
     missc = [c for c in ("t_log_s", "input", "value") if c not in can_inputs.columns]
     if missc:
         raise InputError("can inputs", f"missing columns {missc}")
-    can = can_inputs.select(pl.col("t_log_s").cast(pl.Float64), pl.col("input").cast(pl.String),
+    can = can_inputs.select(pl.col("t_log_s").cast(pl.Float64), pl.col("input").cast(pl.Categorical),
                             pl.col("value").cast(pl.Float64)).drop_nulls()
     radius = vehicle.rolling_radius_m
     note = None

@@ -41,6 +41,12 @@ from mobility.errors import InputError
 from mobility.landing import Mission, scan_mission
 
 
+#: NMEA lines read per chunk by the mission stage: the reader's working set is ~2 KB per chunk
+#: line, so 20,000 lines (5.5 h of a 1 Hz GGA+RMC receiver, 17 min at 10 Hz) keep it near 40 MB,
+#: below the CAN stage's; the result does not depend on it (``mobility.nmea`` tests)
+NMEA_CHUNK_LINES = 20_000
+
+
 @dataclass
 class GpsStage:
     fixes: pl.DataFrame
@@ -94,7 +100,8 @@ def stage_gps(mission: Mission, cfg: MissionConfig, *, require_fix: bool = True)
     if paths:
         from mobility.nmea import read_nmea
 
-        res = read_nmea(paths, date=cfg.date, allow_no_checksum=cfg.allow_no_checksum)
+        res = read_nmea(paths, date=cfg.date, allow_no_checksum=cfg.allow_no_checksum,
+                        chunk_lines=NMEA_CHUNK_LINES)
         fixes = _relative_sources(res.fixes, mission.path)
         rejects = _relative_sources(res.rejects, mission.path)
         stats = {**res.stats, "gps_source": "nmea"}
@@ -178,7 +185,7 @@ def stage_can(mission: Mission, cfg: MissionConfig, write_signals=None) -> CanSt
         collect = {str(v).split(".", 1)[0] for v in cfg.gps.values() if isinstance(v, str) and "." in v}
     res = decode_logs(paths, dbcs, base_dir=mission.path, keep=wanted(cfg.can), write_signals=write_signals,
                       collect=collect)
-    inputs = model_inputs(res.index, cfg.can, dbcs,
+    inputs = model_inputs(res.index, cfg.can, dbcs, consume=True,
                           vehicle_reference_torque_nm=cfg.vehicle.engine.reference_torque_nm)
     pairs = gnss_time_pairs(res.index)
     stats = dict(res.stats)

@@ -247,7 +247,7 @@ SPECS_LIST: list[Table] = [
         "input sample",
         (
             C("t_log_s", F64, "s", "the logger's clock (`alignment` says how it maps to UTC)"),
-            C("input", STR, "", "model inputs `engine_speed_rpm`, `engine_torque_nm`, "
+            C("input", CAT, "", "model inputs `engine_speed_rpm`, `engine_torque_nm`, "
                                 "`engine_torque_pct` (a % torque as logged), `wheel_speed_rpm`, "
                                 "`wheel_speed_mps`, `vehicle_speed_mps`, `clutch_engaged`, `brake_on`, "
                                 "`gear`, `drawbar_n`; the clock input `gnss_utc_s`"),

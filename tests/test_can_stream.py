@@ -137,8 +137,8 @@ _MEASURE = textwrap.dedent("""
     from mobility.can.j1939 import builtin_db
     builtin_db()
     r0 = hwm_kib()
-    if how == "stream":
-        n = decode_logs([log], [], chunk_bytes=1 << 20,
+    if how == "stream":  # no signal kept for model inputs: what is left is the chunks' working set
+        n = decode_logs([log], [], chunk_bytes=1 << 20, keep=lambda _m, _s: False,
                         write_signals=lambda c: write_parquet_chunks(c, out, CAN_SIGNALS)).stats["n_signals"]
     else:
         n = decode_logs([log], [], chunk_bytes=1 << 20).signals.height

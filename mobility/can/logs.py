@@ -48,9 +48,9 @@ from mobility.schemas import CAN_SIGNALS, REJECTS, empty
 
 __all__ = ["CHUNK_BYTES", "CHUNK_FRAMES", "R_UNDECODED", "DecodedLogs", "LogStream", "decode_logs", "undecoded_rejects"]
 
-#: text read per chunk: ~160,000 candump frames, ~1 M decoded values; the working set is a few
+#: text read per chunk: ~80,000 candump frames, ~0.5 M decoded values; the working set is a few
 #: hundred bytes per frame of the chunk
-CHUNK_BYTES = 8 << 20
+CHUNK_BYTES = 4 << 20
 #: MF4 records per slice fed to the decoder (MF4 files are read whole, see the module doc)
 CHUNK_FRAMES = 200_000
 

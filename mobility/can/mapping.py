@@ -1,7 +1,7 @@
 """From decoded CAN signals to the model's inputs (mission.toml ``[can]``, CONTRACT §3).
 
-`model_inputs` returns a long table (t_log_s Float64, input String, value Float64) with input in
-`MODEL_INPUTS`:
+`model_inputs` returns a long table (t_log_s Float64, input Categorical, value Float64), one block
+of rows per input in time order, with input in `MODEL_INPUTS`:
 
 * ``engine_speed_rpm``: the mapped signal as is (rpm).
 * ``engine_torque_nm``: a signal with unit "%" times the reference torque: ``reference_torque_nm``
@@ -87,6 +87,7 @@ class SignalIndex:
         self._v: dict[str, list[np.ndarray]] = {}
         self._ref: list[np.ndarray] = []
         self._gnss: list[pl.DataFrame] = []
+        self._tcat: dict[tuple, tuple] = {}
         self.rows = 0
 
     @classmethod
@@ -109,8 +110,12 @@ class SignalIndex:
 
     def add(self, signals: pl.DataFrame, blocks) -> None:
         """Take one decoded chunk: ``blocks`` are (message, signal, unit, offset, length) rows of
-        ``signals`` (or `Block` objects)."""
+        ``signals`` (or `Block` objects). What is kept is copied out of the chunk (never a view
+        that would hold the chunk's buffers), and the signals of one message share one time
+        array (they come from the same frames)."""
         self.rows += signals.height
+        t_all = v_all = null_all = None
+        shared: dict[tuple[str, int, int], np.ndarray] = {}
         for b in blocks:
             m, s, u, off, n = (b.message, b.signal, b.unit, b.offset, b.length) if hasattr(b, "message") else b
             if n == 0:
@@ -123,20 +128,32 @@ class SignalIndex:
             keep = self.keep is None or self.keep(m, s)
             if not (ref or gnss or keep):
                 continue
-            sl = signals.slice(off, n)
-            v = sl["value"]
-            has = v.is_not_null()
+            if t_all is None:
+                t_all = signals["t_log_s"].to_numpy()
+                v_all = signals["value"].to_numpy()
+                null_all = signals["value"].is_null().to_numpy() if signals["value"].null_count() else None
             if gnss:
-                self._gnss.append(sl.select("t_log_s", "frame_id", pl.col("channel").cast(pl.String), "signal", "value"))
-            if not has.any():
+                sl = signals.slice(off, n)
+                self._gnss.append(pl.DataFrame({
+                    "t_log_s": t_all[off:off + n].copy(), "frame_id": sl["frame_id"].to_numpy().copy(),
+                    "channel": sl["channel"].cast(pl.String).to_list(), "signal": [s] * n,
+                    "value": pl.Series(sl["value"].to_list(), dtype=pl.Float64)}))
+            has = None if null_all is None else ~null_all[off:off + n]
+            if has is not None and not has.any():
                 continue
-            if has.all():
-                tv, vv = sl["t_log_s"].to_numpy(), v.to_numpy()
+            if has is None or has.all():
+                tv = shared.get((m, n))  # another signal of the same frames: the same times
+                if tv is None or not np.array_equal(tv, t_all[off:off + n]):
+                    tv = shared[(m, n)] = t_all[off:off + n].copy()
+                vv = v_all[off:off + n].copy()
             else:
-                tv, vv = sl["t_log_s"].filter(has).to_numpy(), v.filter(has).to_numpy()
+                tv, vv = t_all[off:off + n][has], v_all[off:off + n][has]
             if ref:
                 self._ref.append(vv[vv > 0])
             if keep:
+                v32 = vv.astype(np.float32)  # most signals are exact in 32 bits (16-bit raw x scale)
+                if np.array_equal(v32, vv, equal_nan=True):
+                    vv = v32
                 self._t.setdefault(full, []).append(tv)
                 self._v.setdefault(full, []).append(vv)
                 if u is not None and self.units.get(full) is None:
@@ -146,13 +163,22 @@ class SignalIndex:
     def height(self) -> int:
         return self.rows
 
-    def series(self, full: str) -> pl.DataFrame:
-        """(t_log_s, value) of one signal's rows with a value, in decode order."""
-        ts, vs = self._t.get(full), self._v.get(full)
+    def series(self, full: str, *, pop: bool = False) -> pl.DataFrame:
+        """(t_log_s, value) of one signal's rows with a value, in decode order. ``pop``: hand the
+        samples over (the index forgets them, so they are held once)."""
+        ts, vs = (self._t.pop(full, None), self._v.pop(full, None)) if pop else (self._t.get(full), self._v.get(full))
         if not ts:
             return pl.DataFrame(schema={"t_log_s": pl.Float64, "value": pl.Float64})
-        return pl.DataFrame({"t_log_s": np.concatenate(ts), "value": np.concatenate(vs)},
-                            schema={"t_log_s": pl.Float64, "value": pl.Float64})
+        key = tuple(id(x) for x in ts)  # signals of one message share their time arrays: and the join
+        t = self._tcat.get(key)
+        if t is None or t[0] is not ts[0]:
+            t = (ts[0], np.concatenate(ts))
+            self._tcat[key] = t
+        t = t[1]
+        del ts
+        v = np.concatenate(vs).astype(np.float64, copy=False)  # float32 pieces: exact
+        del vs
+        return pl.DataFrame({"t_log_s": t, "value": v}, schema={"t_log_s": pl.Float64, "value": pl.Float64})
 
     def reference_torque(self) -> float | None:
         """Median of decoded reference-torque values > 0 (J1939 EC1 SPN 544, OBD-II PID 0x63)."""
@@ -230,14 +256,18 @@ def _is_percent(unit: str, full: str) -> bool:
     return unit == "" and any(w in full.split(".", 1)[1].lower() for w in ("percent", "pct"))
 
 
-def model_inputs(signals, can_cfg: dict | None, dbcs=(), *,
+def model_inputs(signals, can_cfg: dict | None, dbcs=(), *, consume: bool = False,
                  vehicle_reference_torque_nm: float | None = None) -> pl.DataFrame:
     """The model's inputs from decoded signals (a ``can_signals`` table, or a `SignalIndex`
     built while decoding), per the ``[can]`` mapping (module doc). ``vehicle_reference_torque_nm``:
     the vehicle catalog's engine reference torque, used for a % torque when neither ``[can]
-    reference_torque_nm`` nor the bus (EC1, PID 0x63) gives one."""
+    reference_torque_nm`` nor the bus (EC1, PID 0x63) gives one. ``consume``: take the samples
+    out of the index as they are used (a long log's samples are then held once, not twice)."""
     can_cfg = dict(can_cfg or {})
-    index = signals if isinstance(signals, SignalIndex) else SignalIndex.from_table(signals, wanted(can_cfg))
+    own = not isinstance(signals, SignalIndex)
+    index = SignalIndex.from_table(signals, wanted(can_cfg)) if own else signals
+    pop = own or consume
+    taken: dict[str, pl.DataFrame] = {}
     known = _known_names(index, dbcs)
     decoded = index.decoded
     explicit = any(k in can_cfg for k in MAPPING_KEYS)
@@ -262,12 +292,16 @@ def model_inputs(signals, can_cfg: dict | None, dbcs=(), *,
     out: list[pl.DataFrame] = []
 
     def emit(df: pl.DataFrame, name: str):
-        out.append(df.select(pl.col("t_log_s"), input=pl.lit(name, pl.String), value=pl.col("value").cast(pl.Float64)))
+        if df.height > 1 and not df["t_log_s"].is_sorted():
+            df = df.sort("t_log_s", maintain_order=True)
+        out.append(df.select(pl.col("t_log_s"), input=pl.lit(name, pl.Categorical), value=pl.col("value").cast(pl.Float64)))
 
     def get(name: str):
         inv = name.startswith("!")
         full = _resolve(name.lstrip("!"), known, decoded)
-        return full, index.series(full), inv
+        if full not in taken:
+            taken[full] = index.series(full, pop=pop)
+        return full, taken[full], inv
 
     for key in ("engine_speed_rpm", "gear", "drawbar_n"):
         if key in mapping:
@@ -324,8 +358,10 @@ def model_inputs(signals, can_cfg: dict | None, dbcs=(), *,
                 avg = pl.concat(dfs).group_by("t_log_s").agg(pl.col("value").mean()).sort("t_log_s")
                 emit(avg, name)
     if not out:
-        return pl.DataFrame(schema={"t_log_s": pl.Float64, "input": pl.String, "value": pl.Float64})
-    return pl.concat(out).sort("t_log_s", maintain_order=True)
+        return pl.DataFrame(schema={"t_log_s": pl.Float64, "input": pl.Categorical, "value": pl.Float64})
+    # one block per input, each in time order (not one time line: that sort would copy the whole
+    # table; the 1 Hz reduction takes one input at a time)
+    return pl.concat(out, rechunk=False)
 
 
 def gnss_time_pairs(signals) -> pl.DataFrame | None:
