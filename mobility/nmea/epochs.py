@@ -33,7 +33,9 @@ def repeated_in_epoch(sent: pl.DataFrame) -> np.ndarray:
         return np.zeros(sent.height, bool)
     epoch = _epoch_bounds(sent, 0)[2]
     d = pl.DataFrame({"e": epoch, "t": sent["stype"], "k": sent["talker"].fill_null("")})
-    rep = d.select(((pl.int_range(pl.len()).over("e", "t", "k") > 0)
+    # not the first (epoch, type, talker) in line order (a hash of the triple: 5x cheaper than a
+    # window rank over the three keys)
+    rep = d.select((~pl.struct("e", "t", "k").is_first_distinct()
                     & pl.col("t").is_in(ONCE_PER_EPOCH)).alias("r"))["r"]
     return rep.to_numpy()
 
