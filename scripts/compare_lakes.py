@@ -5,7 +5,9 @@
 A table is read from, in this order: a Delta table (``<lake>/<table>/_delta_log``: its published rows,
 through ``mobility.lake.Lake.read_table``), hive-partitioned
 Parquet files under ``<lake>/<table>/``, or the view of that name in ``<lake>/fleet.duckdb``. Rows
-are sorted by every column that is not floating point (nor nested), then compared column by column:
+are sorted by every column that is not floating point (nor nested), then by the floating point ones
+(ties: rows of one key compare as a set, whatever order the files were read in), then compared
+column by column:
 floats within ``rtol`` (relative) or 1e-12 (absolute), NaN equal to NaN, NULL equal to NULL.
 Prints one line per table and exits 1 if any table differs (rows, values, or columns missing from
 NEW; columns only in NEW are listed and count as a difference unless --ignore-extra-columns).
@@ -90,9 +92,12 @@ def compare(base: pl.DataFrame, new: pl.DataFrame, rtol: float, ignore_extra: bo
                 n = n.with_columns(pl.col(c).cast(b.schema[c]))
             except Exception:  # noqa: BLE001
                 problems.append(f"{c}: dtype {b.schema[c]} vs {n.schema[c]}")
-    if keys:
-        b = b.sort(keys, nulls_last=True, maintain_order=True)
-        n = n.sort(keys, nulls_last=True, maintain_order=True)
+    # float columns break ties: a table written in several files (a Delta table, a streamed
+    # can_signals) reads back in file order, so rows of one key are compared as a set
+    floats = [c for c in common if _is_float(base.schema[c])]
+    if keys or floats:
+        b = b.sort(keys + floats, nulls_last=True, maintain_order=True)
+        n = n.sort(keys + floats, nulls_last=True, maintain_order=True)
     for c in common:
         x, y = b[c], n[c]
         if _is_float(x.dtype):
