@@ -40,9 +40,8 @@ from mobility.config import MissionConfig, load_mission
 from mobility.errors import InputError
 from mobility.landing import Mission, scan_mission
 
-
 #: NMEA lines read per chunk by the mission stage: the reader's working set is ~2 KB per chunk
-#: line, so 20,000 lines (5.5 h of a 1 Hz GGA+RMC receiver, 17 min at 10 Hz) keep it near 40 MB,
+#: line, so 20,000 lines (2.8 h of a 1 Hz GGA+RMC receiver, 17 min at 10 Hz) keep it near 40 MB,
 #: below the CAN stage's; the result does not depend on it (``mobility.nmea`` tests)
 NMEA_CHUNK_LINES = 20_000
 
