@@ -301,24 +301,27 @@ class _Rows:
             if any(m is not None and m.any() for m in self.na):
                 na = np.concatenate([m if m is not None else np.zeros(len(i), bool) for m, i in zip(self.na, self.idx)])
                 value = pl.select(pl.when(pl.lit(pl.Series(na))).then(None).otherwise(pl.lit(value)).alias("value")).to_series()
-            names = list(dict.fromkeys(x for trio in self.names for x in trio if x is not None))
-            dic = pl.Series(names, dtype=pl.Categorical)
-            code = {x: i for i, x in enumerate(names)}
+            # message, signal and unit are constant over each block: filled runs of one category
+            # (no per-row codes to gather)
+            cat: dict[str | None, pl.Series] = {}
+
+            def runs(k: int) -> pl.Series:
+                parts = []
+                for trio, n in zip(self.names, lens.tolist()):
+                    x = trio[k]
+                    if x not in cat:
+                        cat[x] = pl.Series([x], dtype=pl.Categorical)
+                    parts.append(cat[x].new_from_index(0, n))
+                return pl.concat(parts, rechunk=False)
+
             n_blocks = len(self.names)
-            mcode = np.repeat(np.array([code[m] for m, _s, _u in self.names], dtype=np.uint32), lens)
-            scode = np.repeat(np.array([code[s] for _m, s, _u in self.names], dtype=np.uint32), lens)
-            units = [u for _m, _s, u in self.names]
-            ucode = np.repeat(np.array([code[u] if u is not None else 0 for u in units], dtype=np.uint32), lens)
-            unit = dic.gather(ucode)
-            if any(u is None for u in units):
-                unit_null = np.repeat(np.array([u is None for u in units]), lens)
-                unit = pl.select(pl.when(pl.lit(pl.Series(unit_null))).then(None).otherwise(pl.lit(unit)).alias("unit")).to_series()
+            message, signal, unit = runs(0), runs(1), runs(2)
             frames.append(pl.DataFrame([
                 pl.Series("t_log_s", t[rows], dtype=pl.Float64),
                 channel.gather(rows).alias("channel"),
                 pl.Series("frame_id", fid[rows], dtype=pl.UInt32),
-                dic.gather(mcode).alias("message"),
-                dic.gather(scode).alias("signal"),
+                message.alias("message"),
+                signal.alias("signal"),
                 value,
                 unit.alias("unit"),
             ]))

@@ -1,0 +1,170 @@
+"""Whole-process benchmarks of the command line against its peers (issue 15), side by side, one run:
+CPU seconds (user + system, the operating system's accounting of each finished child), wall
+seconds and peak RSS, the runs alternating (ours, peer, ours, peer, ...) and the ratio taken pair
+by pair, median quoted.
+
+    python benchmarks/bench_cli.py can  [--frames 1000000] [--formats candump,asc,blf,mf4] [--runs 3]
+    python benchmarks/bench_cli.py nmea [--epochs 1000000] [--runs 3]
+
+``can``: ``mobility can LOG --dbc ... -o out.parquet`` (reads, decodes, writes the ``can_signals``
+Parquet file) against python-can ``LogReader`` + cantools ``Message.decode(data,
+decode_choices=False)`` per frame (counts the values; writes nothing). The logs are the J1939
+engine + wheel-speed bus of ``bench_can.py`` (EEC1 and abs.dbc BREMSE_33 at 100 Hz, EEC2 20 Hz,
+CCVS1/LFE1/ETC2 10 Hz; 5.44 decoded values per frame), the DBCs cover every id, so both sides
+decode the same frames (checked: our output's rows = the peer's value count).
+
+``nmea``: ``mobility nmea LOG -o out.parquet`` against pynmea2 (``pynmea2.parse(line,
+check=True)`` for every line plus the same fields merged per epoch in Python, as
+``bench_nmea.py``) on a GGA+RMC log of ``--epochs`` epochs.
+
+Files are generated once into ``/tmp/bench_cli`` (a few minutes for the python-can writers).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+PY = sys.executable
+MOBILITY = [PY, "-m", "pipelines.cli"]
+
+PEER_CAN = """
+import sys, can, cantools
+path, dbcs = sys.argv[1], sys.argv[2:]
+lookup = {}
+for p in dbcs:
+    for m in cantools.database.load_file(p).messages:
+        lookup.setdefault((m.frame_id, m.is_extended_frame), m)
+n = v = 0
+for msg in can.LogReader(path):
+    n += 1
+    m = lookup.get((msg.arbitration_id, msg.is_extended_id))
+    if m is not None:
+        v += len(m.decode(msg.data, decode_choices=False))
+print(n, v)
+"""
+
+PEER_NMEA = """
+import sys
+sys.path.insert(0, sys.argv[2])
+from pathlib import Path
+import bench_nmea
+r = bench_nmea.with_pynmea2(Path(sys.argv[1]))
+print(r["sentences"], len(r["epochs"]))
+"""
+
+
+def _run(cmd: list[str]) -> dict:
+    """One child process: its CPU (user + sys) and wall seconds and peak RSS, read with ``wait4``
+    (the kernel's accounting of that child), and what it printed."""
+    t = time.perf_counter()
+    out_path = Path("/tmp/bench_cli/.out")
+    with open(out_path, "wb") as out_f:
+        p = subprocess.Popen(cmd, stdout=out_f, stderr=subprocess.STDOUT, cwd=ROOT,
+                             env={**os.environ, "PYTHONPATH": str(ROOT)})
+        _pid, status, ru = os.wait4(p.pid, 0)
+    wall = time.perf_counter() - t
+    if os.waitstatus_to_exitcode(status):
+        raise RuntimeError(f"{cmd[:5]} failed: {out_path.read_text()[-800:]}")
+    return {"cpu": ru.ru_utime + ru.ru_stime, "user": ru.ru_utime, "sys": ru.ru_stime, "wall": wall,
+            "peak_mb": ru.ru_maxrss / 1024, "out": out_path.read_text().strip()}
+
+
+def paired(ours: list[str], peer: list[str], runs: int) -> tuple[list[dict], list[dict]]:
+    a, b = [], []
+    _run(ours)  # warm-up: file cache, bytecode
+    for _ in range(runs):
+        a.append(_run(ours))
+        b.append(_run(peer))
+    return a, b
+
+
+def report(label: str, a: list[dict], b: list[dict]) -> None:
+    med = statistics.median
+    ratio = med(y["cpu"] / x["cpu"] for x, y in zip(a, b))
+    print(f"{label:8s} ours  cpu {med(x['cpu'] for x in a):6.2f} s (user {med(x['user'] for x in a):.2f} + sys "
+          f"{med(x['sys'] for x in a):.2f})  wall {med(x['wall'] for x in a):6.2f} s  peak {med(x['peak_mb'] for x in a):6.0f} MB")
+    print(f"{label:8s} peer  cpu {med(x['cpu'] for x in b):6.2f} s (user {med(x['user'] for x in b):.2f} + sys "
+          f"{med(x['sys'] for x in b):.2f})  wall {med(x['wall'] for x in b):6.2f} s  peak {med(x['peak_mb'] for x in b):6.0f} MB")
+    pairs = ", ".join(f"{y['cpu'] / x['cpu']:.1f}" for x, y in zip(a, b))
+    print(f"{label:8s} peer/ours CPU, median of {len(a)} pairs: {ratio:.1f}x (pairs {pairs})", flush=True)
+
+
+def can_files(d: Path, n: int, formats: list[str]) -> dict[str, Path]:
+    import bench_can
+
+    files = bench_can.generate(d, n)
+    if "asc" in formats:
+        asc = d / f"bench_{n}.asc"
+        if not asc.exists():
+            import can
+
+            w = can.ASCWriter(str(asc))
+            for m in can.LogReader(str(files["candump"])):
+                w.on_message_received(m)
+            w.stop()
+        files["asc"] = asc
+    return files
+
+
+def bench_can(a) -> None:
+    import bench_can
+
+    d = Path(a.dir)
+    files = can_files(d, a.frames, a.formats.split(","))
+    dbcs = [str(p) for p in bench_can._dbc_paths(d)]
+    for fmt in a.formats.split(","):
+        log = str(files[fmt])
+        out = str(d / f"out_{fmt}.parquet")
+        ours, peer = paired([*MOBILITY, "can", log, "--dbc", *dbcs, "-o", out],
+                            [PY, "-c", PEER_CAN, log, *dbcs], a.runs)
+        import polars as pl
+
+        rows = pl.scan_parquet(out).select(pl.len()).collect().item()
+        n_peer, v_peer = (int(x) for x in peer[-1]["out"].split())
+        assert rows == v_peer, f"{fmt}: {rows} signal rows vs the peer's {v_peer} values"
+        print(f"{fmt}: {n_peer:,} frames, {rows:,} decoded values on both sides ({Path(log).stat().st_size / 1e6:.0f} MB)")
+        report(fmt, ours, peer)
+
+
+def bench_nmea(a) -> None:
+    import bench_nmea
+
+    d = Path(a.dir)
+    d.mkdir(parents=True, exist_ok=True)
+    log = d / f"nmea_{a.epochs}.log"
+    if not log.exists():
+        bench_nmea.generate(log, 2 * a.epochs)
+    out = str(d / "out_nmea.parquet")
+    ours, peer = paired([*MOBILITY, "nmea", str(log), "-o", out],
+                        [PY, "-c", PEER_NMEA, str(log), str(ROOT / "benchmarks")], a.runs)
+    import polars as pl
+
+    rows = pl.scan_parquet(out).select(pl.len()).collect().item()
+    assert rows == int(peer[-1]["out"].split()[1]), "epoch counts differ"
+    print(f"nmea: {2 * a.epochs:,} sentences, {rows:,} epochs on both sides ({log.stat().st_size / 1e6:.0f} MB)")
+    report("nmea", ours, peer)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("what", choices=["can", "nmea"])
+    ap.add_argument("--frames", type=int, default=1_000_000)
+    ap.add_argument("--epochs", type=int, default=1_000_000)
+    ap.add_argument("--formats", default="candump,asc,blf,mf4")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--dir", default="/tmp/bench_cli")
+    a = ap.parse_args(argv)
+    Path(a.dir).mkdir(parents=True, exist_ok=True)
+    (bench_can if a.what == "can" else bench_nmea)(a)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
