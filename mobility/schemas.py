@@ -96,7 +96,7 @@ def X(name: str, dtype: pl.DataType, unit: str, description: str) -> Column:
 
 
 F64, I16, I32, I64, STR, BOOL = pl.Float64, pl.Int16, pl.Int32, pl.Int64, pl.String, pl.Boolean
-CAT = pl.Categorical  # repeated text (can_signals): dictionary-encoded in Parquet, VARCHAR in DuckDB
+CAT = pl.Categorical()  # repeated text (can_signals): dictionary-encoded in Parquet, VARCHAR in DuckDB
 
 _SOURCE_FILE = "path of the input file, relative to the mission folder"
 _REJECT_COLUMNS = (
