@@ -406,7 +406,9 @@ def can_to_1hz(can: pl.DataFrame, offset_s: float, drift: float, vehicle, radius
         # samples, not every input's with four statistics (issue 15); the same rows, in the same
         # order, per (second, input) as one group-by over all inputs. Filled seconds of a polled
         # input (none of its samples) carry the interpolated value for every statistic.
-        g = c.filter(pl.col("input") == inp).select("sec", "value")
+        g = c.filter(pl.col("input") == inp).select("t_log_s", "sec", "value")
+        if g.height > 1 and not g["t_log_s"].is_sorted():  # rows read back from the lake: any file order
+            g = g.sort("t_log_s", maintain_order=True)
         out = (g.group_by("sec").agg(getattr(pl.col("value"), stat)().alias(inp)) if g.height
                else pl.DataFrame(schema={"sec": pl.Int64, inp: pl.Float64}))
         f = filled.filter(pl.col("input") == inp)

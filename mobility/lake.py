@@ -81,6 +81,8 @@ PUBLISHED_SCHEMA = {
 }
 _UNSIGNED = {pl.UInt8: pl.Int16, pl.UInt16: pl.Int32, pl.UInt32: pl.Int64, pl.UInt64: pl.Int64}
 COMMIT_RETRIES = 20
+#: a frame longer than this is written in slices (``Lake.write``): bounded memory for long tables
+WRITE_SLICE_ROWS = 500_000
 
 
 def _is_remote(root: str) -> bool:
@@ -199,6 +201,10 @@ class Lake:
         check_table(table)
         check_id(vehicle_id, "vehicle_id")
         check_id(mission_id, "mission_id")
+        if df.height > WRITE_SLICE_ROWS:  # a long table (can_inputs of a long mission): in slices,
+            # so the id columns, the storage casts and the Arrow copy exist for one slice at a time
+            slices = (df.slice(i, WRITE_SLICE_ROWS) for i in range(0, df.height, WRITE_SLICE_ROWS))
+            return self.write_chunks(table, vehicle_id, mission_id, slices, dict(df.schema), version=version)
         publish_now = version is None
         version = new_version() if publish_now else check_version(version)
         out = _with_ids(df, vehicle_id, mission_id).with_columns(
@@ -639,8 +645,9 @@ def _own_columns(columns: list[str] | None) -> list[str] | None:
 
 def _with_ids(df: pl.DataFrame, v: str, m: str) -> pl.DataFrame:
     body = df.drop([c for c in (*ID_COLUMNS, VERSION_COL) if c in df.columns])
-    ids = pl.DataFrame({"vehicle_id": [v] * df.height, "mission_id": [m] * df.height},
-                       schema={"vehicle_id": pl.String, "mission_id": pl.String})
+    n = df.height  # the id columns filled natively (no Python list of n strings)
+    ids = pl.DataFrame([pl.Series("vehicle_id", [v], dtype=pl.String).new_from_index(0, n),
+                        pl.Series("mission_id", [m], dtype=pl.String).new_from_index(0, n)])
     return pl.concat([ids, body], how="horizontal") if body.width else ids
 
 

@@ -361,7 +361,8 @@ def can_from_tables(can_inputs: pl.DataFrame, can_meta: pl.DataFrame) -> CanStag
     model inputs, the GNSS time pairs (t_log_s, gnss_utc_s) and the header start time; None
     without model inputs (as for a mission without CAN)."""
     is_clock = pl.col("input").is_in(list(CLOCK_INPUTS))
-    model = can_inputs.filter(~is_clock)
+    clock_rows = can_inputs.select(is_clock.any()).item() if can_inputs.height else False
+    model = can_inputs.filter(~is_clock) if clock_rows else can_inputs  # no copy of a long table without
     if model.height == 0:
         return None
     g = can_inputs.filter(pl.col("input") == GNSS_INPUT)

@@ -167,3 +167,27 @@ def test_streamed_decode_peak_memory_does_not_grow_with_the_log(tmp_path):
     # ~100 MB, ~40 B a row) - so the measurement does see per-row growth
     assert s_large["growth_mb"] - s_small["growth_mb"] < 30, (s_small, s_large)
     assert c_large["growth_mb"] - c_small["growth_mb"] > 80, (c_small, c_large)
+
+
+def test_a_long_frame_is_written_to_the_lake_in_slices_and_reads_back_whole(tmp_path, monkeypatch):
+    """Lake.write of a frame longer than WRITE_SLICE_ROWS streams it slice by slice (one commit):
+    the rows read back are the frame's, a re-write replaces them, a staged one stays invisible."""
+    import mobility.lake as lake_mod
+    from mobility.lake import Lake
+
+    monkeypatch.setattr(lake_mod, "WRITE_SLICE_ROWS", 1000)
+    df = pl.DataFrame({"t_log_s": np.arange(4321) * 0.04, "input": pl.Series(["engine_speed_rpm"] * 4321).cast(pl.Categorical),
+                       "value": np.sin(np.arange(4321.0))})
+    lk = Lake(tmp_path / "lake")
+    lk.write("can_inputs", "veh", "m1", df)
+    got = lk.read("can_inputs", "veh", "m1")
+    assert got.columns[:2] == ["vehicle_id", "mission_id"] and got["vehicle_id"].unique().to_list() == ["veh"]
+    # a Delta table has no row order (the slices may come back in any file order)
+    assert_frame_equal(got.drop("vehicle_id", "mission_id").with_columns(pl.col("input").cast(pl.Categorical))
+                       .sort("t_log_s"), df)
+    lk.write("can_inputs", "veh", "m1", df.head(1500))
+    assert lk.read("can_inputs", "veh", "m1").height == 1500
+    lk.write("can_inputs", "veh", "m1", df, version="run-1")
+    assert lk.read("can_inputs", "veh", "m1").height == 1500  # staged: not visible yet
+    lk.publish("veh", "m1", "run-1")
+    assert lk.read("can_inputs", "veh", "m1").height == 4321
