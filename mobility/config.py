@@ -18,6 +18,7 @@ from typing import Any
 
 from mobility.errors import InputError
 from mobility.resistance import MR_MODELS
+from mobility.terrain import SOILS, SOILS_TEXT
 from mobility.validate import Range, bins, known_keys, number, table
 from mobility.vehicles import Vehicle, load_vehicle
 
@@ -197,8 +198,8 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
         raise InputError(src, f"'receiver' must be one of {RECEIVER_PROFILES}, got {receiver!r}")
     draws = _float(src, d, "uncertainty_draws", D["uncertainty_draws"])
     soil = d.get("soil", D["soil"])
-    if soil not in ("fine", "coarse"):
-        raise InputError(src, f"'soil' must be \"fine\" or \"coarse\", got {soil!r}")
+    if soil not in SOILS:
+        raise InputError(src, f"'soil' must be {SOILS_TEXT}, got {soil!r}")
     atm = table(src, "atmosphere", d.get("atmosphere", {}) or {})
     known_keys(src, "[atmosphere]", atm, ATMOSPHERE_KEYS)
     atmosphere = Atmosphere(

@@ -36,7 +36,7 @@ from mobility.resistance import (
     motion_resistance_kn,
 )
 from mobility.schemas import POWER_1HZ, conform
-from mobility.terrain import Terrain
+from mobility.terrain import SOILS, Terrain
 from mobility.vehicles import G_MPS2, Accessory, Vehicle
 
 RHO_STD_KG_M3 = 1.225  # Eq. 16: sea-level standard air density
@@ -363,7 +363,7 @@ def _measured_power(frames: pl.DataFrame, veh: Vehicle, gear: np.ndarray | None)
     return p_eng, p_acc, p_dw, reason_code
 
 
-SOIL_LABELS = ["fine", "coarse"]
+SOIL_LABELS = list(SOILS)
 MEAS_REASONS = [None, "no-can", "clutch-unknown", "clutch-disengaged", "brake-unknown", "brake-on",
                 "clutch-not-logged-assumed-engaged", "brake-not-logged-assumed-off",
                 "clutch-and-brake-not-logged-assumed", "no-reference-torque",

@@ -20,6 +20,9 @@ import numpy as np
 from mobility.errors import InputError
 
 SOILS = ("fine", "coarse")
+"""The soil types (``mission.toml`` ``soil``, ``properties.soil``; ``power_1hz.soil``), in the order
+of their codes (0 fine, 1 coarse: ``coarse`` in ``mobility.resistance``)."""
+SOILS_TEXT = " or ".join(f'"{s}"' for s in SOILS)
 
 
 @dataclass(frozen=True)
@@ -106,7 +109,7 @@ def terrain_from_geojson(doc, path: str = "<terrain>") -> Terrain:
             raise InputError(path, f"feature {i}: properties.ci_kpa must be a number > 0, got {ci!r}")
         soil = props.get("soil", "fine")
         if soil not in SOILS:
-            raise InputError(path, f"feature {i}: properties.soil must be \"fine\" or \"coarse\", got {soil!r}")
+            raise InputError(path, f"feature {i}: properties.soil must be {SOILS_TEXT}, got {soil!r}")
         geom = f.get("geometry")
         if not isinstance(geom, dict):
             raise InputError(path, f"feature {i}: missing geometry")
