@@ -207,18 +207,10 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
         temperature_c=_float(src, atm, "temperature_c", A["temperature_c"], "atmosphere."),
         air_density_kg_m3=_float(src, atm, "air_density_kg_m3", A["air_density_kg_m3"], "atmosphere."),
     )
-    can = d.get("can", {}) or {}
-    if not isinstance(can, dict):
-        raise InputError(src, "'can' must be a table")
-    unknown = sorted(set(can) - set(CAN_KEYS))
-    if unknown:
-        raise InputError(src, f"unknown key(s) in [can] {unknown}; known keys: {sorted(CAN_KEYS)}")
-    gps = d.get("gps", {}) or {}
-    if not isinstance(gps, dict):
-        raise InputError(src, "'gps' must be a table")
-    unknown = sorted(set(gps) - set(GPS_KEYS))
-    if unknown:
-        raise InputError(src, f"unknown key(s) in [gps] {unknown}; known keys: {sorted(GPS_KEYS)}")
+    can = table(src, "can", d.get("can", {}) or {})
+    known_keys(src, "[can]", can, CAN_KEYS)
+    gps = table(src, "gps", d.get("gps", {}) or {})
+    known_keys(src, "[gps]", gps, GPS_KEYS)
     for k in GPS_MAPPING_KEYS:
         if k in gps and not isinstance(gps[k], str):
             raise InputError(src, f"[gps] '{k}' must be a \"Message.Signal\" name, got {gps[k]!r}")
