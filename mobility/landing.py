@@ -202,6 +202,26 @@ def _walk(top: Path, root: str, refused: list[tuple[Path, str]], seen: set[str])
         yield from _walk(p, root, refused, seen)
 
 
+def folder_signature(path: str | Path, root: str | Path | None = None) -> tuple:
+    """(relative path, size, mtime_ns) of every file ``scan_mission`` would look at under ``path``
+    (the same walk: hidden entries skipped, links to folders inside ``root`` followed), and a
+    refused folder by name with -1, -1: what a cached mission is keyed by (it changes when any file
+    is added, removed, rewritten or touched). A file that cannot be stat'ed (a dangling link) is
+    part of the key by name only."""
+    path = Path(path)
+    root = str(root) if root is not None else str(path.parent.parent)
+    out, refused = [], []
+    for folder, names in _walk(path, root, refused, {os.path.realpath(path)}):
+        for name in names:
+            p = folder / name
+            try:
+                st = os.stat(p)
+                out.append((os.path.relpath(p, path), st.st_size, st.st_mtime_ns))
+            except OSError:
+                out.append((os.path.relpath(p, path), -1, -1))
+    return tuple(out) + tuple((os.path.relpath(p, path), -1, -1) for p, _why in refused)
+
+
 def scan_mission(path: Path, vehicle_id: str, mission_id: str,
                  hash_cache: dict | None = None, hash: bool = True, root: str | Path | None = None) -> Mission:
     """Fingerprint every (non-hidden) file of one mission folder, recursively. With

@@ -291,34 +291,15 @@ MISSION_CACHE_SIZE = 64
 _mission_cache: OrderedDict = OrderedDict()
 
 
-def folder_signature(path: Path) -> tuple:
-    """(relative path, size, mtime_ns) of every non-hidden file under ``path``: what a cached
-    mission is keyed by (it changes when any file is added, removed, rewritten or touched)."""
-    out = []
-    for root, dirs, names in os.walk(path):
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        for name in sorted(names):
-            if name.startswith("."):
-                continue
-            p = os.path.join(root, name)
-            try:
-                st = os.stat(p)
-            except OSError:  # a dangling link: part of the key by name only
-                out.append((os.path.relpath(p, path), -1, -1))
-                continue
-            out.append((os.path.relpath(p, path), st.st_size, st.st_mtime_ns))
-    return tuple(out)
-
-
 def mission_input(landing: str | Path, vehicle_id: str, mission_id: str) -> MissionInput:
     """The mission ``<landing>/<vehicle_id>/<mission_id>`` scanned (kinds, sizes) and its
     mission.toml parsed, once per process while its files do not change (LRU of
     ``MISSION_CACHE_SIZE`` missions). Raises ``InputError`` as ``find_mission`` / ``load_mission``."""
-    from mobility.landing import find_mission
+    from mobility.landing import find_mission, folder_signature
 
     key = (str(Path(landing).resolve()), vehicle_id, mission_id)
     folder = Path(key[0]) / vehicle_id / mission_id
-    sig = folder_signature(folder) if folder.is_dir() else None
+    sig = folder_signature(folder, root=key[0]) if folder.is_dir() else None
     hit = _mission_cache.get(key)
     if hit is not None and sig is not None and hit[0] == sig:
         _mission_cache.move_to_end(key)

@@ -64,6 +64,25 @@ def test_cached_mission_is_read_again_when_a_file_changes(tmp_path, straight_mis
     assert c is not b and "notes.txt" in {f.path for f in c.mission.files}
 
 
+def test_cached_mission_sees_a_change_inside_a_linked_folder(tmp_path, straight_mission):
+    """The cache key walks the folder as the mission scan does (links inside the landing followed):
+    a file rewritten in a linked sub-folder is read again, not served from the cache (the key used
+    to walk with os.walk, which does not follow links, so the change went unseen)."""
+    d = straight_mission(tmp_path, "veh", "m1", n=20)
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    (shared / "notes.txt").write_text("first")
+    (d / "extra").symlink_to(shared, target_is_directory=True)
+    pipeline._mission_cache.clear()
+    a = pipeline.mission_input(tmp_path, "veh", "m1")
+    sizes = {f.path: f.bytes for f in a.mission.files}
+    assert sizes["extra/notes.txt"] == 5
+    (shared / "notes.txt").write_text("second, longer")
+    b = pipeline.mission_input(tmp_path, "veh", "m1")
+    assert b is not a and {f.path: f.bytes for f in b.mission.files}["extra/notes.txt"] == 14
+    assert pipeline.mission_input(tmp_path, "veh", "m1") is b
+
+
 def test_can_clock_inputs_survive_the_can_tables():
     inputs = pl.DataFrame({"t_log_s": [0.5, 1.0, 1.5], "input": ["engine_speed_rpm"] * 3,
                            "value": [800.0, 810.0, 820.0]})
