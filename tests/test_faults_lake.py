@@ -79,13 +79,6 @@ READER = textwrap.dedent('''
 ''')
 
 
-# Known defect (owner: engineer lake): the mission assets write every table visible at once
-# (Lake.write without a version; Lake.publish is never called) and the catalog is refreshed after a
-# failed run, so a failed (re-)ingest shows the tables it wrote before failing. strict: when the
-# publish step is wired these pass, and the marker must go.
-NOT_PUBLISHED = pytest.mark.xfail(strict=True, raises=AssertionError, reason="mission assets do not stage and publish (issue 17, lake)")
-
-
 def _mission(write_mission, nmea_track, landing: Path, v: str, m: str, n: int, speed: float = 8.0) -> Path:
     import datetime as dt
 
@@ -160,7 +153,6 @@ def test_readers_during_ingest_see_no_error_and_no_half_written_mission(tmp_path
     assert res["half"] == 0, res["examples"]
 
 
-@NOT_PUBLISHED
 @pytest.mark.slow
 def test_a_failed_reingest_keeps_the_previous_good_state_whole(tmp_path, write_mission, nmea_track, monkeypatch):
     """A mission ingested, then changed so that its re-ingest fails at power_1hz: readers keep
@@ -196,7 +188,6 @@ def test_a_failed_reingest_keeps_the_previous_good_state_whole(tmp_path, write_m
     assert len(_state(lake, "veh", "m1")["frames_1hz"]) == 90
 
 
-@NOT_PUBLISHED
 def test_a_first_ingest_failing_late_leaves_nothing_visible(tmp_path, write_mission, nmea_track, monkeypatch):
     """A mission that fails at power_1hz on its first ingest does not leave its gps_fixes and
     frames_1hz in the fleet views."""
