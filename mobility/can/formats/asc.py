@@ -26,7 +26,7 @@ from mobility.can.formats.base import (
 )
 from mobility.can.formats.gz import read_head
 from mobility.can.formats.pythoncan import iter_python_can
-from mobility.can.formats.text import iter_text
+from mobility.can.formats.text import iter_text, numbered, split_rejects
 
 _RE_ASC_HDR = re.compile(rb"^(date\s+\w+\s|base\s+(hex|dec)\b|begin\s+triggerblock\b|(no\s+)?internal\s+events\s+logged)", re.I)
 _RE_ASC_FRAME = re.compile(rb"^\s*\d+\.\d+\s+(\d+\s+(\w+\s+(Tx|Rx)|ErrorFrame)|CANFD)", re.I)
@@ -62,7 +62,7 @@ _ASC_FD_RE = r"(?i)^\s*\d+\.\d+\s+canfd\s"
 
 
 def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
-    df = lines.with_row_index("i").with_columns(line_no=pl.col("i").cast(pl.Int64) + line0)
+    df = numbered(lines, line0)
     df = df.filter(pl.col("line").str.contains(_ASC_MSG_RE))
     g = df.with_columns(pl.col("line").str.extract_groups(_ASC_DATA_RE).alias("g")).unnest("g")
     g = g.rename({"1": "ts", "2": "ch", "3": "idh", "4": "x", "5": "dlch", "6": "bytes"})
@@ -81,9 +81,7 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
         .then(pl.lit("truncated frame (fewer data bytes than DLC)"))
         .otherwise(None)
     )
-    g = g.with_columns(reason=reason)
-    bad = g.filter(pl.col("reason").is_not_null())
-    good = g.filter(pl.col("reason").is_null())
+    good, rej = split_rejects(g, reason, source)
     frames = good.select(
         t_log_s=pl.col("ts").cast(pl.Float64),
         channel=(pl.col("ch").cast(pl.Int64) - 1).cast(pl.String),
@@ -92,9 +90,6 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
         dlc=pl.col("nbytes").cast(pl.UInt8),
         data=pl.col("hexs").str.slice(0, 2 * pl.col("nbytes")).str.decode("hex"),
         line_no=pl.col("line_no"),
-    )
-    rej = bad.select(
-        source_file=pl.lit(source), line_no="line_no", raw=pl.col("line").str.slice(0, 200), reason="reason"
     )
     return frames, rej
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import polars as pl
 
 from mobility.can.formats.base import BODY, NO, R_ERROR, R_FD, R_REMOTE, Chunk, Head, ReadOptions
-from mobility.can.formats.text import iter_text
+from mobility.can.formats.text import iter_text, numbered, split_rejects
 
 _RE_CANDUMP = re.compile(rb"^\s*\(\d+(?:\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]{1,8}#")
 
@@ -35,7 +35,7 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
     is a reject. ``lines`` has a ``line`` column, and ``line_no`` (else row index + line0)."""
     df = lines
     if "line_no" not in df.columns:
-        df = lines.with_row_index("i").with_columns(line_no=pl.col("i").cast(pl.Int64) + line0).drop("i")
+        df = numbered(lines, line0)
     df = df.filter(pl.col("line").is_not_null() & (pl.col("line").str.len_bytes() > 0))
     sp = df.with_columns(pl.col("line").str.splitn(" ", 4).struct.rename_fields(
         ["tsf", "channel", "frame", "field_3"]).alias("s")).unnest("s")
@@ -69,9 +69,7 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
         .then(pl.lit("bad data field (not hex, odd digits or more than 8 bytes)"))
         .otherwise(None)
     )
-    g = g.with_columns(reason=reason)
-    bad = g.filter(pl.col("reason").is_not_null())
-    good = g.filter(pl.col("reason").is_null())
+    good, rej = split_rejects(g, reason, source)
     frames = good.select(
         t_log_s=pl.col("ts"),
         channel=pl.col("channel"),
@@ -80,8 +78,5 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
         dlc=pl.col("data").bin.size().cast(pl.UInt8),
         data=pl.col("data"),
         line_no=pl.col("line_no"),
-    )
-    rej = bad.select(
-        source_file=pl.lit(source), line_no="line_no", raw=pl.col("line").str.slice(0, 200), reason="reason"
     )
     return frames, rej

@@ -8,7 +8,7 @@ from pathlib import Path
 import polars as pl
 
 from mobility.can.formats.base import NO, R_ERROR, R_FD, R_REMOTE, SIGNATURE, Chunk, Head, ReadOptions
-from mobility.can.formats.text import iter_text
+from mobility.can.formats.text import iter_text, numbered, split_rejects
 
 _CSV_HEADER = b"timestamp,arbitration_id,extended,remote,error,dlc,data"
 
@@ -23,7 +23,7 @@ def read(path: Path, source: str, opts: ReadOptions) -> Iterator[Chunk]:
 
 
 def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
-    df = lines.with_row_index("i").with_columns(line_no=pl.col("i").cast(pl.Int64) + line0)
+    df = numbered(lines, line0)
     if line0 == 1:  # the header line
         df = df.filter(pl.col("line_no") > 1)
     df = df.filter(pl.col("line").str.strip_chars().str.len_bytes() > 0)
@@ -43,9 +43,7 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
         .when(pl.col("data").bin.size() > 8).then(pl.lit(R_FD))
         .otherwise(None)
     )
-    g = g.with_columns(reason=reason)
-    bad = g.filter(pl.col("reason").is_not_null())
-    good = g.filter(pl.col("reason").is_null())
+    good, rej = split_rejects(g, reason, source)
     frames = good.select(
         t_log_s="tsf",
         channel=pl.lit(None, pl.String),
@@ -54,8 +52,5 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
         dlc=pl.col("data").bin.size().cast(pl.UInt8),
         data="data",
         line_no="line_no",
-    )
-    rej = bad.select(
-        source_file=pl.lit(source), line_no="line_no", raw=pl.col("line").str.slice(0, 200), reason="reason"
     )
     return frames, rej

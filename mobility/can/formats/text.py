@@ -31,6 +31,20 @@ def lines_frame(buf: bytes) -> pl.DataFrame:
     )
 
 
+def numbered(lines: pl.DataFrame, line0: int) -> pl.DataFrame:
+    """``lines`` with ``line_no``: the row index counted from ``line0`` (the chunk's first line)."""
+    return lines.with_row_index("i").with_columns(line_no=pl.col("i").cast(pl.Int64) + line0).drop("i")
+
+
+def split_rejects(g: pl.DataFrame, reason: pl.Expr, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """(rows of ``g`` without a ``reason``, the others as REJECTS rows: ``source``, their
+    ``line_no``, the ``line`` cut at 200 characters and the reason)."""
+    g = g.with_columns(reason=reason)
+    rej = g.filter(pl.col("reason").is_not_null()).select(
+        source_file=pl.lit(source), line_no="line_no", raw=pl.col("line").str.slice(0, 200), reason="reason")
+    return g.filter(pl.col("reason").is_null()), rej
+
+
 def text_chunks(path: Path, chunk_bytes: int, notes: dict | None = None) -> Iterator[tuple[bytes, int]]:
     """(chunk, first line number) pieces of a text file, cut at line ends. A truncated gzip stream
     ends the text where it is cut; ``notes["truncated"]`` then says so and ``notes["next_line"]``
