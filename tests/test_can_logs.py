@@ -91,3 +91,28 @@ def test_mission_stage_and_cli_give_the_same_tables(rav4, tmp_path, straight_mis
     err = capsys.readouterr().err
     assert f"{stage.n_frames} frames, {stage.signals.height} signal samples" in err
     assert f"warning: {mdir}/part1.log: " in err and "ids not decoded by any DBC message" in err
+
+
+def test_a_transport_session_reject_names_its_own_file(tmp_path):
+    """Several logs on one time line: a J1939 BAM session of the second file whose reassembled
+    payload does not decode (multiplexer 7, not in the DBC: cantools refuses it) is a reject of
+    that file at its announcement's line, not of the file whose frame opened the merged chunk."""
+    import cantools
+
+    dbc = ('VERSION ""\nBO_ 2566848512 PROP: 16 Vector__XXX\n'  # 0x18FF0000 extended: PGN 0xFF00
+           ' SG_ Mux M : 0|8@1+ (1,0) [0|255] "" Vector__XXX\n'
+           ' SG_ Value m1 : 8|16@1+ (1,0) [0|65535] "" Vector__XXX\n')
+    (tmp_path / "prop.dbc").write_text(dbc)
+    payload = bytes([7] + [0] * 15)
+    with pytest.raises(cantools.database.DecodeError):
+        cantools.database.load_string(dbc, database_format="dbc").messages[0].decode(payload)
+    cm = bytes([0x20, 16, 0, 3, 0xFF, 0x00, 0xFF, 0x00])  # BAM: 16 bytes in 3 packets, PGN 0xFF00
+    dts = [bytes([k]) + payload[(k - 1) * 7:k * 7].ljust(7, b"\xff") for k in (1, 2, 3)]
+    (tmp_path / "a.log").write_text("(1.000000) can0 123#00\n(5.000000) can0 123#00\n")
+    (tmp_path / "b.log").write_text(f"(2.000000) can0 18ECFF00#{cm.hex().upper()}\n" + "".join(
+        f"(2.{k}00000) can0 18EBFF00#{x.hex().upper()}\n" for k, x in enumerate(dts, 1)))
+    res = decode_logs([tmp_path / "a.log", tmp_path / "b.log"], load_dbcs([tmp_path / "prop.dbc"]), base_dir=tmp_path)
+    assert res.stats["decode"]["tp_sessions"] == 1
+    tp = res.rejects.filter(pl.col("reason").str.starts_with("PROP: "))
+    assert tp.select("source_file", "line_no").rows() == [("b.log", 1)]
+    assert set(res.rejects.filter(pl.col("reason").str.starts_with(R_UNDECODED))["source_file"]) == {"a.log"}

@@ -408,7 +408,6 @@ class Decoder:
         if "source_file" not in frames.columns:
             frames = frames.with_columns(pl.lit(source or "", pl.String).alias("source_file"))
         frames = frames.select(*_FRAME_COLS, pl.col("source_file").cast(pl.String))
-        source = str(frames["source_file"][0]) if frames.height else (source or "")
         n = frames.height
         self.n_frames += n
         if n == 0:
@@ -427,8 +426,7 @@ class Decoder:
             tp = ext & np.isin(J.pgn_of(fid), _TP_PGNS)
             self.tp_frames += int(tp.sum())
             if tp.any():
-                virtual = self.tp.feed(frames.select(_FRAME_COLS))
-                virtual = virtual.with_columns(pl.lit(source, pl.String).alias("source_file"))
+                virtual = self.tp.feed(frames)  # each session's frame names its own file
         parts = [(frames, msg, False)]
         if virtual is not None and virtual.height:
             vfid = virtual["frame_id"].to_numpy()
@@ -440,7 +438,7 @@ class Decoder:
         offset = 0
         ts, chans, fids = [], [], []
         for part, pmsg, is_virtual in parts:
-            self._decode_part(part, pmsg, is_virtual, tp if not is_virtual else None, offset, rows, rejects, source)
+            self._decode_part(part, pmsg, is_virtual, tp if not is_virtual else None, offset, rows, rejects)
             ts.append(part["t_log_s"].to_numpy())
             chans.append(part["channel"])
             fids.append(part["frame_id"].to_numpy())
@@ -452,7 +450,7 @@ class Decoder:
         if self.reject_undecoded:
             und = (msg < 0) & self._undecodable(fid, ext)
             if und.any():
-                rejects.append(self._undecoded_rejects(frames.filter(pl.Series(und)), source))
+                rejects.append(self._undecoded_rejects(frames.filter(pl.Series(und))))
         rej = pl.concat([r.select([pl.col(c).cast(t) for c, t in REJECTS.items()]) for r in rejects]) \
             if rejects else _empty_rejects()
         self.n_signals += signals.height
@@ -460,7 +458,7 @@ class Decoder:
         return DecodedChunk(signals, rej, blocks)
 
     def _decode_part(self, part: pl.DataFrame, pmsg: np.ndarray, is_virtual: bool, tp: np.ndarray | None,
-                     offset: int, rows: _Rows, rejects: list, source: str) -> None:
+                     offset: int, rows: _Rows, rejects: list) -> None:
         """Decode the frames of one part (real frames, or the chunk's virtual TP frames)."""
         j1939 = self.j1939
         matched = pmsg >= 0
@@ -500,7 +498,7 @@ class Decoder:
                     self.decoded_frames += idx.size - n_tp
                 else:
                     sub = part[idx].with_columns(tp_virtual=pl.lit(is_virtual))
-                    df, rj = _decode_per_frame(m, sub, na_rule, source)
+                    df, rj = _decode_per_frame(m, sub, na_rule)
                     rows.tables.append(df)
                     if rj is not None:
                         rejects.append(rj)
@@ -511,7 +509,7 @@ class Decoder:
                         self._vectorised(bm, mat_all[idx], idx + offset, True, rows, only=set(extra), name=m.name)
                     else:
                         sub = part[idx].with_columns(tp_virtual=pl.lit(is_virtual))
-                        df, _rj = _decode_per_frame(bm, sub, True, source, only=set(extra), name=m.name)
+                        df, _rj = _decode_per_frame(bm, sub, True, only=set(extra), name=m.name)
                         rows.tables.append(df)
         if self.obd2:
             cand = np.flatnonzero(~matched)
@@ -549,7 +547,7 @@ class Decoder:
             na = J.not_available(raw, sig.length) if (na_rule and not sig.is_float) else None
             rows.add(rows_idx, vals, na, name or m.name, sig.name, sig.unit or None)
 
-    def _undecoded_rejects(self, bad: pl.DataFrame, source: str) -> pl.DataFrame:
+    def _undecoded_rejects(self, bad: pl.DataFrame) -> pl.DataFrame:
         ids = bad.select("frame_id", "is_extended").unique()
         keys = ids.with_columns(
             _k=pl.Series([id_key(f, e) for f, e in ids.iter_rows()], dtype=pl.String))
@@ -591,16 +589,15 @@ class Decoder:
         return stats
 
 
-def _decode_per_frame(m, sub: pl.DataFrame, na_rule: bool, source: str, only=None, name=None):
+def _decode_per_frame(m, sub: pl.DataFrame, na_rule: bool, only=None, name=None):
     """cantools decode, frame by frame (multiplexed / long messages). Reassembled J1939
     transport groups may be shorter than the DBC length (EC1 is 39 or 40 bytes): they decode
     with ``allow_truncated=True`` (signals beyond the data are left out), as cantools does."""
     cols = {"t_log_s": [], "channel": [], "frame_id": [], "signal": [], "value": [], "unit": []}
     sigs = {s.name: s for s in m.signals}
     rej = []
-    src = sub["source_file"] if "source_file" in sub.columns else pl.Series([source] * sub.height, dtype=pl.String)
     for t, ch, fid, data, ln, tpv, sf in sub.select("t_log_s", "channel", "frame_id", "data", "line_no", "tp_virtual",
-                                                     src.alias("_src")).iter_rows():
+                                                     "source_file").iter_rows():
         try:
             vals = m.decode(data, decode_choices=False, allow_truncated=tpv)
             raws = m.decode(data, decode_choices=False, scaling=False, allow_truncated=tpv) if na_rule else None

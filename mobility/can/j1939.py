@@ -81,7 +81,8 @@ class TpReassembler:
     (bytes 5-7); TP.DT (PGN 0xEB00) packets carry a sequence number (byte 0) and 7 data bytes.
     A session is keyed by (channel, source address, destination address). A completed session
     becomes one virtual frame: id = priority 6 | PGN | SA (PDU1: PGN | DA << 8 | SA), data = the
-    announced number of bytes, time = the last packet's. Incomplete sessions are counted in
+    announced number of bytes, time = the last packet's, ``line_no`` (and ``source_file``, when the
+    frames have one) = the announcement's. Incomplete sessions are counted in
     stats["tp_incomplete"]. The loop runs in Python over TP frames only (low rate).
     """
 
@@ -90,7 +91,10 @@ class TpReassembler:
         self.stats = {"n_tp_frames": 0, "tp_sessions": 0, "tp_incomplete": 0}
 
     def feed(self, frames: pl.DataFrame) -> pl.DataFrame:
-        """The virtual frames of the sessions completed in this chunk (``frames``' schema)."""
+        """The virtual frames of the sessions completed in this chunk (``frames``' frame columns,
+        and ``source_file`` when it has one)."""
+        cols = [c for c in ("t_log_s", "channel", "frame_id", "is_extended", "dlc", "data", "line_no", "source_file")
+                if c in frames.columns]
         fid = frames["frame_id"].to_numpy()
         ext = frames["is_extended"].to_numpy()
         pgn = pgn_of(fid)
@@ -100,17 +104,18 @@ class TpReassembler:
         stats = self.stats
         stats["n_tp_frames"] += int(sel.size)
         if sel.size == 0:
-            return frames.clear()
+            return frames.select(cols).clear()
         sub = frames[sel]
         ts = sub["t_log_s"].to_list()
         chs = sub["channel"].to_list()
         ids = sub["frame_id"].to_list()
         datas = sub["data"].to_list()
         lines = sub["line_no"].to_list()
+        srcs = sub["source_file"].to_list() if "source_file" in sub.columns else [None] * sub.height
         cm_flags = is_cm[sel].tolist()
         sessions = self.sessions
-        out = {k: [] for k in ("t_log_s", "channel", "frame_id", "is_extended", "dlc", "data", "line_no")}
-        for t, ch, i, d, ln, cm in zip(ts, chs, ids, datas, lines, cm_flags):
+        out = {k: [] for k in cols}
+        for t, ch, i, d, ln, sf, cm in zip(ts, chs, ids, datas, lines, srcs, cm_flags):
             sa = i & 0xFF
             da = (i >> 8) & 0xFF
             key = (ch, sa, da)
@@ -124,7 +129,7 @@ class TpReassembler:
                     size = d[1] | (d[2] << 8)
                     npk = d[3]
                     carried = d[5] | (d[6] << 8) | (d[7] << 16)
-                    sessions[key] = {"size": size, "n": npk, "pgn": carried, "buf": {}, "ln": ln}
+                    sessions[key] = {"size": size, "n": npk, "pgn": carried, "buf": {}, "ln": ln, "src": sf}
                 elif ctrl == 255 and key in sessions:  # connection abort
                     del sessions[key]
                     stats["tp_incomplete"] += 1
@@ -146,11 +151,13 @@ class TpReassembler:
                 out["dlc"].append(min(len(payload), 255))
                 out["data"].append(payload)
                 out["line_no"].append(s["ln"])
+                if "source_file" in out:
+                    out["source_file"].append(s["src"])
                 stats["tp_sessions"] += 1
                 del sessions[key]
         if not out["t_log_s"]:
-            return frames.clear()
-        return pl.DataFrame(out, schema=frames.schema)
+            return frames.select(cols).clear()
+        return pl.DataFrame(out, schema={k: frames.schema[k] for k in cols})
 
     def finish(self) -> dict:
         """The stats (n_tp_frames, tp_sessions, tp_incomplete), counting sessions left open."""
