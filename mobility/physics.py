@@ -72,15 +72,6 @@ def p_grade_kw(mass_kg, dhdt_mps):
     return (mass_kg * G_MPS2 / 1000.0) * np.asarray(dhdt_mps, float)
 
 
-def at_rest_zero(p_kw, moving, moving_known):
-    """A vehicle at rest does no work: 0 kW where it is known not to be moving (``moving`` False),
-    the term unchanged where it moves, NaN where its motion is unknown and the term is too. Applied
-    to P_grade under ``grade_method = "motion"`` (``mobility.grade``): whatever the altitude does
-    while parked, dh/dt of a standing vehicle is 0."""
-    p = np.asarray(p_kw, float)
-    return np.where(moving_known & ~moving, 0.0, p)
-
-
 def p_grade_slope_kw(mass_kg, grade, speed_mps):
     """Grade power from the slope, P_grade = m·g·sin(atan(grade))·V / 1000, kW (FASTSim 2.1.5
     ``SimDrive.set_power_calcs``, with V the step-average speed); grade dimensionless, V m/s."""
@@ -307,9 +298,7 @@ def _road_load_terms(frames: pl.DataFrame, cfg: MissionConfig, r_kn: np.ndarray,
         p_inertia = p_inertia_step_kw(m, gamma, v_prev, v, dt)
     else:  # thesis: every term at second t
         v_term = v
-        p_grade = p_grade_kw(m, _f64(frames, "dhdt_mps"))
-        if getattr(cfg, "grade_method", "motion") == "motion":
-            p_grade = at_rest_zero(p_grade, *_bool3(frames, "moving"))
+        p_grade = p_grade_kw(m, _f64(frames, "dhdt_mps"))  # dh/dt is 0 at rest (mobility.frames.road_grade)
         p_inertia = p_inertia_kw(m, gamma, _f64(frames, "accel_mps2"), v)
     return {
         "p_mr_kw": p_mr_kw(r_kn, v_term),

@@ -75,7 +75,7 @@ def mission(tmp_path, name, parked: bool, nmea_epochs, track_latlon, grade_metho
 @pytest.fixture(scope="module", params=["smoother", "thesis"])
 def runs(request, tmp_path_factory, nmea_epochs, track_latlon):
     """The rule holds whatever the kinematics (issue 16's smoother, the default, or the thesis'
-    filters): it is in the grade step and the power step."""
+    filters): it is in the grade step (``mobility.frames.road_grade``), the power step is Eq. 9."""
     tp = tmp_path_factory.mktemp("parked")
     k = request.param
     return {"parked": mission(tp, "parked", True, nmea_epochs, track_latlon, kinematics=k),
@@ -98,6 +98,19 @@ def test_no_power_at_rest(runs):
     assert parked.height == 591
     # the whole model while parked: P_MR·V with the SOG noise of a parked receiver, nothing else
     assert parked["p_mobility_kw"].drop_nulls().abs().max() < 0.5
+
+
+def test_grade_power_is_eq9_of_the_frames_dhdt_at_rest_too(runs):
+    """The power step adds no rule of its own: P_grade = m·g·dh/dt / 1000 (Eq. 9) of the frames'
+    dh/dt in every second, the parked ones (dh/dt 0) and those where it is unknown (both null)."""
+    out = runs["parked"][0]
+    m = load_vehicle("stryker-icv").mass_kg
+    dh = out["frames_1hz"]["dhdt_mps"].to_numpy()
+    p = out["power_1hz"]["p_grade_kw"].to_numpy()
+    np.testing.assert_array_equal(np.isfinite(p), np.isfinite(dh))
+    ok = np.isfinite(dh)
+    np.testing.assert_allclose(p[ok], m * G_MPS2 * dh[ok] / 1000.0, rtol=1e-12)
+    assert (dh[out["frames_1hz"]["moving"].not_().fill_null(False).to_numpy()] == 0.0).sum() > 500
 
 
 def test_grade_power_of_the_moving_part_is_the_road_s(runs):
