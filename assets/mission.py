@@ -48,6 +48,22 @@ def _asset_kw(table: str, *checks: dg.AssetCheckSpec) -> dict:
                 check_specs=[schema_check_spec(table), *checks])
 
 
+def _step_kw(name: str, tables, *checks: dg.AssetCheckSpec, **kw) -> dict:
+    """The ``dg.multi_asset`` arguments of a step that makes ``tables``: one output each, its
+    schema check each, and the step's own ``checks``."""
+    return dict(name=name, outs={t: _out(t) for t in tables}, partitions_def=missions_partitions,
+                check_specs=[*(schema_check_spec(t) for t in tables), *checks], **kw)
+
+
+def _plot(context, md: dict, key: str, what: str, alt: str, draw) -> None:
+    """``md[key]``: the PNG ``draw()`` makes, as markdown. A plot is a convenience: never fail the
+    asset over it (a warning says ``what`` was not made)."""
+    try:
+        md[key] = dg.MetadataValue.md(md_image(draw(), alt))
+    except Exception as e:  # noqa: BLE001
+        context.log.warning(f"{what} not made: {e}")
+
+
 def _title(v: str, m: str, cfg) -> str:
     """What a plot names: vehicle / mission - vehicle type, site."""
     return mission_title(v, m, getattr(cfg.vehicle, "vehicle_type", None), cfg.site)
@@ -77,14 +93,9 @@ def _log_warnings(context, warnings) -> None:
 GPS_TABLES = ("gps_fixes", "rejects_nmea", "gps_meta")
 
 
-@dg.multi_asset(
-    name="gps",
-    outs={t: _out(t) for t in GPS_TABLES},
-    partitions_def=missions_partitions,
-    check_specs=[*(schema_check_spec(t) for t in GPS_TABLES),
-                 mission_check_spec("has_valid_fix", "gps_fixes", "the mission has at least one fix usable "
-                                    "for power (mobility.fixes: GGA quality 1-5, not status V)")],
-)
+@dg.multi_asset(**_step_kw("gps", GPS_TABLES, mission_check_spec(
+    "has_valid_fix", "gps_fixes", "the mission has at least one fix usable for power (mobility.fixes: GGA "
+    "quality 1-5, not status V)")))
 @one_sentence_errors
 def gps(context: dg.AssetExecutionContext, landing: LandingResource):
     """Read the mission's NMEA 0183 logs (or the GNSS on its CAN bus): receiver epochs, the lines
@@ -117,12 +128,7 @@ def gps(context: dg.AssetExecutionContext, landing: LandingResource):
 CAN_TABLES = ("can_signals", "can_inputs", "can_meta", "rejects_can")
 
 
-@dg.multi_asset(
-    name="can",
-    outs={t: _out(t) for t in CAN_TABLES},
-    partitions_def=missions_partitions,
-    check_specs=[schema_check_spec(t) for t in CAN_TABLES],
-)
+@dg.multi_asset(**_step_kw("can", CAN_TABLES))
 @one_sentence_errors
 def can(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
     """Read and decode the mission's CAN logs (all empty for a mission without CAN)."""
@@ -152,12 +158,7 @@ def rejects(context: dg.AssetExecutionContext, rejects_nmea: pl.DataFrame, rejec
                        [schema_check("rejects", df)])
 
 
-@dg.multi_asset(
-    name="frames",
-    outs={"frames_1hz": _out("frames_1hz"), "alignment": _out("alignment")},
-    partitions_def=missions_partitions,
-    check_specs=[schema_check_spec("frames_1hz"), schema_check_spec("alignment")],
-)
+@dg.multi_asset(**_step_kw("frames", ("frames_1hz", "alignment")))
 @one_sentence_errors
 def frames(context: dg.AssetExecutionContext, landing: LandingResource, gps_fixes: pl.DataFrame,
            can_inputs: pl.DataFrame, can_meta: pl.DataFrame):
@@ -186,27 +187,20 @@ def power_1hz(context: dg.AssetExecutionContext, landing: LandingResource, frame
     pos = power.filter(pl.col("p_mobility_kw") > 0)["p_mobility_kw"]
     md = table_metadata(power, table="power_1hz", avg_positive_kw=float(pos.mean()) if len(pos) else None,
                         max_kw=_float_or_none(power["p_mobility_kw"].max()) if power.height else None)
-    try:  # a plot is a convenience: never fail the asset over it
-        md["plot"] = dg.MetadataValue.md(md_image(power_png(power, _title(v, m, mi.config)), "power by term"))
-    except Exception as e:  # noqa: BLE001
-        context.log.warning(f"power plot not made: {e}")
+    _plot(context, md, "plot", "power plot", "power by term", lambda: power_png(power, _title(v, m, mi.config)))
     yield from checked([dg.Output(power, metadata=md)], [schema_check("power_1hz", power)])
 
 
 AGG_TABLES = ("duty_cycle", "exceedance", "mission_summary", "validation")
 
 
-@dg.multi_asset(
-    name="mission_aggregates",
-    outs={t: _out(t) for t in AGG_TABLES},
-    partitions_def=missions_partitions,
-    check_specs=[schema_check_spec(t) for t in AGG_TABLES],
+@dg.multi_asset(**_step_kw(
+    "mission_aggregates", AGG_TABLES,
     # the alignment (lag, clock, the smoother's hyper-parameters) feeds the summary and the duty
     # cycle's intervals; the exceedance curve and the validation read frames and power only
     internal_asset_deps={t: {dg.AssetKey("frames_1hz"), dg.AssetKey("power_1hz")}
                          | ({dg.AssetKey("alignment")} if t in ("duty_cycle", "mission_summary") else set())
-                         for t in AGG_TABLES},
-)
+                         for t in AGG_TABLES}))
 @one_sentence_errors
 def mission_aggregates(context: dg.AssetExecutionContext, landing: LandingResource, frames_1hz: pl.DataFrame,
                        power_1hz: pl.DataFrame, alignment: pipeline.AlignmentRow):
@@ -218,17 +212,11 @@ def mission_aggregates(context: dg.AssetExecutionContext, landing: LandingResour
     for t in AGG_TABLES:
         md = table_metadata(aggs[t], table=t)
         if t == "exceedance" and aggs[t].height:
-            try:
-                title = _title(v, m, cfg)
-                md["plot"] = dg.MetadataValue.md(md_image(exceedance_png({title: aggs[t]}, title), "exceedance"))
-            except Exception as e:  # noqa: BLE001
-                context.log.warning(f"exceedance plot not made: {e}")
+            _plot(context, md, "plot", "exceedance plot", "exceedance",
+                  lambda: exceedance_png({_title(v, m, cfg): aggs["exceedance"]}, _title(v, m, cfg)))
         if t == "mission_summary":
-            try:
-                md["route_map"] = dg.MetadataValue.md(md_image(route_png(frames_1hz, power_1hz, _title(v, m, cfg)),
-                                                               "route by power"))
-            except Exception as e:  # noqa: BLE001
-                context.log.warning(f"route map not made: {e}")
+            _plot(context, md, "route_map", "route map", "route by power",
+                  lambda: route_png(frames_1hz, power_1hz, _title(v, m, cfg)))
         outputs.append(dg.Output(aggs[t], t, metadata=md))
     yield from checked(outputs, [schema_check(t, aggs[t]) for t in AGG_TABLES])
 
