@@ -1,6 +1,6 @@
 """Shared test infrastructure: the Hypothesis profiles, and the builders several test modules use,
 served as fixtures (``make_frames``, ``nmea_track``, ``nmea_epochs``, ``track_latlon``, ``write_mission``,
-``straight_mission``).
+``straight_mission``, ``comma_candump``).
 
 Builders (each independent of the product's code except the schema it conforms to):
 
@@ -13,6 +13,8 @@ Builders (each independent of the product's code except the schema it conforms t
 - ``write_mission(landing, vehicle_id, mission_id, nmea, toml)`` and ``straight_mission(landing,
   ...)``: a mission folder in a landing (a straight, flat, constant-speed track whose log starts
   with two lines that must be rejected).
+- ``comma_candump``: the comma2k19 example's raw CAN bus 0 (``tests/data/comma2k19``, a RAV4) as
+  candump lines, for the CAN log tests.
 
 Hypothesis: the ``deterministic`` profile is loaded by default (and in CI): ``derandomize=True``
 (each property test draws the same examples on every run and every machine) and no example
@@ -259,3 +261,18 @@ def nmea_epochs():
 def track_latlon():
     """``track_latlon(lat0, lon0, heading_deg, speed_mps) -> (lat, lon)`` of ``nmea_track``'s track."""
     return build_track_latlon
+
+
+COMMA2K19_CAN = (Path(__file__).parent / "data" / "comma2k19" / "Example_1" / "b0c9d2329ad1606b_2018-08-02--08-34-47"
+                 / "40" / "processed_log" / "CAN")
+
+
+@pytest.fixture(scope="session")
+def comma_candump() -> list[str]:
+    """The comma2k19 example's raw CAN bus 0 (37 k frames) as candump lines (newline-terminated),
+    data padded to 8 bytes."""
+    raw = COMMA2K19_CAN / "raw_can"
+    t, src, addr, data = (np.load(raw / k) for k in ("t", "src", "address", "data"))
+    sel = src == 0
+    return [f"({ti:.6f}) can0 {a:03X}#{d.ljust(8, bytes(1)).hex().upper()}\n"
+            for ti, a, d in zip(t[sel], addr[sel], data[sel])]

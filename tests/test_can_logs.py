@@ -26,16 +26,10 @@ WHEELS = {"wheel_speed_rpm": ["WHEEL_SPEEDS.WHEEL_SPEED_FL", "WHEEL_SPEEDS.WHEEL
 
 
 @pytest.fixture(scope="module")
-def rav4(tmp_path_factory):
+def rav4(tmp_path_factory, comma_candump):
     """comma2k19 raw_can bus 0 as candump text: the whole log, and the same frames in two files
     (first and second half in time), with a few lines that must be rejected in the second file."""
-    t = np.load(C2K / "raw_can" / "t")
-    src = np.load(C2K / "raw_can" / "src")
-    addr = np.load(C2K / "raw_can" / "address")
-    data = np.load(C2K / "raw_can" / "data")
-    sel = src == 0
-    lines = [f"({ti:.6f}) can0 {a:03X}#{d.ljust(8, bytes(1)).hex().upper()}\n"
-             for ti, a, d in zip(t[sel], addr[sel], data[sel])]
+    lines = comma_candump
     d = tmp_path_factory.mktemp("rav4")
     (d / "whole.log").write_text("".join(lines))
     half = len(lines) // 2

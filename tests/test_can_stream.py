@@ -64,15 +64,9 @@ def test_text_columns_are_categorical():
 
 
 @pytest.fixture(scope="module")
-def rav4(tmp_path_factory):
+def rav4(tmp_path_factory, comma_candump):
     """comma2k19 bus 0 as candump text (37 k frames) with a remote frame and a bad line."""
-    t = np.load(C2K / "raw_can" / "t")
-    src = np.load(C2K / "raw_can" / "src")
-    addr = np.load(C2K / "raw_can" / "address")
-    data = np.load(C2K / "raw_can" / "data")
-    sel = src == 0
-    lines = [f"({ti:.6f}) can0 {a:03X}#{d.ljust(8, bytes(1)).hex().upper()}\n"
-             for ti, a, d in zip(t[sel], addr[sel], data[sel])]
+    lines = comma_candump
     p = tmp_path_factory.mktemp("rav4") / "bus0.log"
     half = len(lines) // 2
     p.write_text("".join(lines[:half]) + "(1533219300.000000) can0 123#R\nnot a frame\n" + "".join(lines[half:]))
