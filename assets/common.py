@@ -196,13 +196,7 @@ def schema_check(table: str, df: pl.DataFrame, asset: str | None = None) -> dg.A
     asset = asset or table
     r = schemas.check_frame(table, df)
     severity = dg.AssetCheckSeverity.ERROR if not r.ok else dg.AssetCheckSeverity.WARN
-    what = []
-    if r.missing:
-        what.append(f"missing column(s) {', '.join(map(str, r.missing))}")
-    if r.wrong_dtype:
-        what.append(f"wrong dtype of {', '.join(map(str, r.wrong_dtype))}")
-    if r.undocumented:
-        what.append(f"column(s) not in docs/SCHEMA.md: {', '.join(map(str, r.undocumented))}")
+    what = r.findings()
     return dg.AssetCheckResult(
         check_name="schema" if table == asset else f"schema_{table}", asset_key=asset,
         passed=r.ok and not r.undocumented, severity=severity,

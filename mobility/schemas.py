@@ -675,6 +675,17 @@ class SchemaReport:
     def ok(self) -> bool:
         return not self.missing and not self.wrong_dtype
 
+    def findings(self) -> list[str]:
+        """What is wrong, one phrase per kind (empty when nothing is)."""
+        what = []
+        if self.missing:
+            what.append(f"missing column(s) {', '.join(map(str, self.missing))}")
+        if self.wrong_dtype:
+            what.append(f"wrong dtype of {', '.join(map(str, self.wrong_dtype))}")
+        if self.undocumented:
+            what.append(f"column(s) not in docs/SCHEMA.md: {', '.join(map(str, self.undocumented))}")
+        return what
+
 
 def check_frame(table: str, df: pl.DataFrame) -> SchemaReport:
     """Compare a frame (without vehicle_id / mission_id, or with them) with the table's metadata.
@@ -700,13 +711,7 @@ def lake_problems(lake) -> list[str]:
             out.append(f"{t}: table not described in mobility/schemas.py")
             continue
         for v, m in lake.missions(t):
-            r = check_frame(t, lake.read(t, v, m))
-            if r.missing:
-                out.append(f"{t} {v}/{m}: contract columns missing {r.missing}")
-            if r.wrong_dtype:
-                out.append(f"{t} {v}/{m}: dtypes differ from the docs {r.wrong_dtype}")
-            if r.undocumented:
-                out.append(f"{t} {v}/{m}: columns not described in mobility/schemas.py {r.undocumented}")
+            out += [f"{t} {v}/{m}: {w}" for w in check_frame(t, lake.read(t, v, m)).findings()]
     return out
 
 

@@ -84,3 +84,17 @@ def test_every_table_asset_shows_its_column_schema_and_description():
     assert set(tables.values()) <= {k.to_user_string() for k in g.get_all_asset_keys()}
     assert {"gps_fixes", "can_signals", "rejects", "frames_1hz", "power_1hz", "duty_cycle",
             "exceedance", "mission_summary", "validation", "missions"} <= set(tables)
+
+
+def test_schema_findings_read_the_same_in_the_asset_check_and_the_lake_audit():
+    """One wording of what check_frame found (SchemaReport.findings), for the asset's schema check
+    and for lake_problems."""
+    from assets.common import schema_check
+
+    df = schemas.empty(schemas.POWER_1HZ).drop("p_grade_kw").with_columns(pl.lit(1.0).alias("extra"))
+    r = schemas.check_frame("power_1hz", df)
+    assert r.findings() == ["missing column(s) p_grade_kw", "column(s) not in docs/SCHEMA.md: extra"]
+    check = schema_check("power_1hz", df)
+    assert not check.passed
+    assert check.description == "`power_1hz`: missing column(s) p_grade_kw; column(s) not in docs/SCHEMA.md: extra"
+    assert schemas.check_frame("power_1hz", schemas.empty(schemas.POWER_1HZ)).findings() == []
