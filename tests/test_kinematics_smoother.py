@@ -187,21 +187,28 @@ def _geo_circle(t, radius_m, speed):
     return lat, lon, (np.degrees(np.pi / 2 - th)) % 360
 
 
+def _circle_fixes(t, radius_m, speed_mps, sog_mps, alt_msl_m, fix_quality: int):
+    """``gps_fixes`` at 1 Hz of a drive on a circle (``_geo_circle`` at ``speed_mps``) reporting
+    the speed over ground ``sog_mps`` and the height ``alt_msl_m``."""
+    import polars as pl
+
+    lat, lon, crs = _geo_circle(t, radius_m, speed_mps)
+    n = t.size
+    return pl.DataFrame({
+        "utc": pl.from_epoch(pl.Series((1.3e9 + t) * 1e6).cast(pl.Int64), time_unit="us"),
+        "lat_deg": lat, "lon_deg": lon, "alt_msl_m": alt_msl_m, "geoid_sep_m": None, "alt_hae_m": None,
+        "speed_mps": sog_mps, "course_deg": crs, "fix_quality": pl.Series([fix_quality] * n, dtype=pl.Int16),
+        "num_sats": pl.Series([9] * n, dtype=pl.Int16), "hdop": np.full(n, 1.0), "pdop": None, "vdop": None,
+        "source_file": "c", "line_no": pl.Series(range(n))})
+
+
 def test_circle_at_constant_speed_through_the_frames():
     """5 m/s on a 30 m circle, SOG with 0.05 m/s noise, through build_frames: speed 5 ± 0.03 RMS,
     tangential acceleration 0 ± 0.03 RMS, and the standard deviations are reported."""
-    import polars as pl
 
     rng = np.random.default_rng(4)
     t = np.arange(300.0)
-    lat, lon, crs = _geo_circle(t, 30.0, 5.0)
-    n = t.size
-    fixes = pl.DataFrame({
-        "utc": pl.from_epoch(pl.Series((1.3e9 + t) * 1e6).cast(pl.Int64), time_unit="us"),
-        "lat_deg": lat, "lon_deg": lon, "alt_msl_m": np.full(n, 200.0), "geoid_sep_m": None, "alt_hae_m": None,
-        "speed_mps": 5.0 + rng.normal(0, 0.05, n), "course_deg": crs,
-        "fix_quality": pl.Series([2] * n, dtype=pl.Int16), "num_sats": pl.Series([9] * n, dtype=pl.Int16),
-        "hdop": np.full(n, 1.0), "pdop": None, "vdop": None, "source_file": "c", "line_no": pl.Series(range(n))})
+    fixes = _circle_fixes(t, 30.0, 5.0, 5.0 + rng.normal(0, 0.05, t.size), np.full(t.size, 200.0), 2)
     f = build_frames(fixes, parse_mission({"vehicle": "equinox-2005", "gps_lag_s": 0.0})).frames
     v, a = f["speed_mps"].to_numpy().astype(float), f["accel_mps2"].to_numpy().astype(float)
     assert np.sqrt(np.nanmean((v - 5.0) ** 2)) < 0.03
@@ -212,17 +219,9 @@ def test_circle_at_constant_speed_through_the_frames():
 
 def test_thesis_option_keeps_the_thesis_filters():
     """kinematics = "thesis": the central differences and the 5-s height filter, no variances."""
-    import polars as pl
 
     t = np.arange(60.0)
-    lat, lon, crs = _geo_circle(t, 1e6, 4.0)
-    n = t.size
-    fixes = pl.DataFrame({
-        "utc": pl.from_epoch(pl.Series((1.3e9 + t) * 1e6).cast(pl.Int64), time_unit="us"),
-        "lat_deg": lat, "lon_deg": lon, "alt_msl_m": 100.0 + 0.1 * t, "geoid_sep_m": None, "alt_hae_m": None,
-        "speed_mps": 4.0 + 0.2 * t, "course_deg": crs, "fix_quality": pl.Series([1] * n, dtype=pl.Int16),
-        "num_sats": pl.Series([9] * n, dtype=pl.Int16), "hdop": np.full(n, 1.0), "pdop": None, "vdop": None,
-        "source_file": "c", "line_no": pl.Series(range(n))})
+    fixes = _circle_fixes(t, 1e6, 4.0, 4.0 + 0.2 * t, 100.0 + 0.1 * t, 1)
     f = build_frames(fixes, parse_mission({"vehicle": "equinox-2005", "gps_lag_s": 0.0,
                                            "kinematics": "thesis"})).frames
     a = f["accel_mps2"].to_numpy().astype(float)
@@ -240,21 +239,13 @@ def test_receiver_profile_by_fix_quality():
 def test_a_failing_smoother_falls_back_to_the_thesis_filters(monkeypatch):
     """Should the banded solve ever fail on some real log, the mission keeps its frames: the
     thesis' filters, said in the info (never a lost mission)."""
-    import polars as pl
 
     def boom(*a, **k):
         raise np.linalg.LinAlgError("not positive definite")
 
     monkeypatch.setattr(K, "smooth_kinematics", boom)
     t = np.arange(60.0)
-    lat, lon, crs = _geo_circle(t, 1e6, 4.0)
-    n = t.size
-    fixes = pl.DataFrame({
-        "utc": pl.from_epoch(pl.Series((1.3e9 + t) * 1e6).cast(pl.Int64), time_unit="us"),
-        "lat_deg": lat, "lon_deg": lon, "alt_msl_m": 100.0 + 0.1 * t, "geoid_sep_m": None, "alt_hae_m": None,
-        "speed_mps": 4.0 + 0.2 * t, "course_deg": crs, "fix_quality": pl.Series([1] * n, dtype=pl.Int16),
-        "num_sats": pl.Series([9] * n, dtype=pl.Int16), "hdop": np.full(n, 1.0), "pdop": None, "vdop": None,
-        "source_file": "c", "line_no": pl.Series(range(n))})
+    fixes = _circle_fixes(t, 1e6, 4.0, 4.0 + 0.2 * t, 100.0 + 0.1 * t, 1)
     r = build_frames(fixes, parse_mission({"vehicle": "equinox-2005", "gps_lag_s": 0.0}))
     assert r.info["kinematics"] == "thesis" and "LinAlgError" in r.info["kinematics_note"]
     assert np.allclose(r.frames["accel_mps2"].to_numpy().astype(float)[1:-1], 0.2, atol=1e-12)
