@@ -149,6 +149,16 @@ def long_mission(n_s: int) -> None:
           f"200 draws {c2 - c1:.2f} CPU s, peak RSS {rss:.0f} MB")
 
 
+def _band_cells(s: pl.DataFrame, coverage: str, e_true: str) -> tuple[str, str]:
+    """The table cells "95 % band coverage min / mean" (column ``coverage``) and "E+ within 2σ"
+    (the positive energy against the truth column ``e_true``), "-" where undefined."""
+    cov = s[coverage].to_numpy()
+    cov_s = "-" if np.isnan(cov).all() else f"{np.nanmin(cov) * 100:.1f} / {np.nanmean(cov) * 100:.1f} %"
+    z = np.abs(s["e_pos"] - s[e_true]).to_numpy() / s["e_pos_sigma"].to_numpy()
+    zs = "-" if np.isnan(z).all() else f"{np.mean(z <= 2) * 100:.0f} %"
+    return cov_s, zs
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="*", default=[101, 202])
@@ -192,10 +202,7 @@ def main(argv=None) -> int:
             s = df.filter((pl.col("group") == g) & (pl.col("kinematics") == kin))
             if s.height == 0:
                 continue
-            cov = s["coverage"].to_numpy()
-            cov_s = "-" if np.isnan(cov).all() else f"{np.nanmin(cov) * 100:.1f} / {np.nanmean(cov) * 100:.1f} %"
-            z = np.abs(s["e_pos"] - s["e_pos_true"]).to_numpy() / s["e_pos_sigma"].to_numpy()
-            zs = "-" if np.isnan(z).all() else f"{np.mean(z <= 2) * 100:.0f} %"
+            cov_s, zs = _band_cells(s, "coverage", "e_pos_true")
             print(f"| {label} | {kin} | {s['err'].max() * 100:.1f} % | {s['err'].mean() * 100:.1f} % | "
                   f"{s['p_mobility_kw'].mean():.2f} | {s['p_grade_kw'].mean():.2f} | {s['p_inertia_kw'].mean():.2f} "
                   f"({s['inertia_floor'].mean():.2f}) | {cov_s} | {zs} |")
@@ -208,10 +215,7 @@ def main(argv=None) -> int:
             s = df.filter((pl.col("group") == g) & (pl.col("kinematics") == kin))
             if s.height == 0:
                 continue
-            cov = s["coverage_1s"].to_numpy()
-            cov_s = "-" if np.isnan(cov).all() else f"{np.nanmin(cov) * 100:.1f} / {np.nanmean(cov) * 100:.1f} %"
-            z = np.abs(s["e_pos"] - s["e_pos_true_1s"]).to_numpy() / s["e_pos_sigma"].to_numpy()
-            zs = "-" if np.isnan(z).all() else f"{np.mean(z <= 2) * 100:.0f} %"
+            cov_s, zs = _band_cells(s, "coverage_1s", "e_pos_true_1s")
             print(f"| {label} | {kin} | {s['err_1s'].max() * 100:.1f} % | {s['err_1s'].mean() * 100:.1f} % | "
                   f"{s['rmse_1s'].mean():.2f} | {cov_s} | {zs} |")
     print("\n## Per mission\n")
