@@ -81,13 +81,6 @@ def register(path: str | Path, vehicle_id: str | None = None, mission_id: str | 
     return mission, load_mission(p / "mission.toml")
 
 
-def _relative_sources(df: pl.DataFrame, base: Path) -> pl.DataFrame:
-    if df.height == 0 or "source_file" not in df.columns:
-        return df
-    base_s = str(base).rstrip("/") + "/"
-    return df.with_columns(pl.col("source_file").str.strip_prefix(base_s))
-
-
 def stage_gps(mission: Mission, cfg: MissionConfig, *, require_fix: bool = True) -> GpsStage:
     """``gps_fixes`` from the mission's NMEA logs or, without any, from the GNSS on its CAN bus
     (``mobility.can.gnss.read_gnss``: CANedge layouts or the ``[gps]`` table). ``stats["warnings"]``:
@@ -101,8 +94,8 @@ def stage_gps(mission: Mission, cfg: MissionConfig, *, require_fix: bool = True)
 
         res = read_nmea(paths, date=cfg.date, allow_no_checksum=cfg.allow_no_checksum,
                         chunk_lines=NMEA_CHUNK_LINES)
-        fixes = _relative_sources(res.fixes, mission.path)
-        rejects = _relative_sources(res.rejects, mission.path)
+        fixes = schemas.relative_source_file(res.fixes, mission.path)
+        rejects = schemas.relative_source_file(res.rejects, mission.path)
         stats = {**res.stats, "gps_source": "nmea"}
         stats["warnings"] = [_relative_text(w, mission.path) for w in res.stats.get("warnings", [])]
     else:

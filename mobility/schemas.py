@@ -651,6 +651,14 @@ def empty(schema: dict[str, pl.DataType]) -> pl.DataFrame:
     return pl.DataFrame(schema=schema)
 
 
+def relative_source_file(df: pl.DataFrame, base) -> pl.DataFrame:
+    """``df`` with its ``source_file`` paths relative to the folder ``base`` (a mission's): the same
+    tables whatever landing path a mission is read from. Unchanged without ``base`` or the column."""
+    if base is None or df.height == 0 or "source_file" not in df.columns:
+        return df
+    return df.with_columns(pl.col("source_file").str.strip_prefix(str(base).rstrip("/") + "/"))
+
+
 def conform(df: pl.DataFrame, schema: dict[str, pl.DataType], table: str = "table") -> pl.DataFrame:
     """Check that ``df`` has every column of ``schema``; cast those to the schema's dtypes and put
     them first (extra columns follow in their order). Raises ``ValueError`` naming missing columns.

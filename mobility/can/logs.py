@@ -44,7 +44,7 @@ from mobility.can.decoder import R_UNDECODED, Decoder
 from mobility.can.formats import iter_frames, read_frames, sniff_can
 from mobility.can.mapping import SignalIndex, wanted
 from mobility.errors import InputError
-from mobility.schemas import CAN_SIGNALS, REJECTS, empty
+from mobility.schemas import CAN_SIGNALS, REJECTS, empty, relative_source_file
 
 __all__ = ["CHUNK_BYTES", "CHUNK_FRAMES", "R_UNDECODED", "DecodedLogs", "LogStream", "decode_logs", "undecoded_rejects"]
 
@@ -137,7 +137,7 @@ class LogStream:
             if st.get("start_time_utc") is not None and src not in self._starts:
                 self._starts[src] = st["start_time_utc"]
             if log.rejects.height:
-                self._rejects.append(_relative(log.rejects, self.base_dir))
+                self._rejects.append(relative_source_file(log.rejects, self.base_dir))
             self.stats["n_frames"] += log.frames.height
 
         def tag(frames: pl.DataFrame) -> pl.DataFrame:
@@ -354,12 +354,6 @@ def merge_decode_stats(a: dict, b: dict) -> dict:
     n = st["n_frames"]
     st["coverage"] = (st["n_decoded_frames"] + st["n_transport_frames"]) / n if n else None
     return st
-
-
-def _relative(df: pl.DataFrame, base) -> pl.DataFrame:
-    if base is None or df.height == 0 or "source_file" not in df.columns:
-        return df
-    return df.with_columns(pl.col("source_file").str.strip_prefix(str(base).rstrip("/") + "/"))
 
 
 def undecoded_rejects(frames: pl.DataFrame, dec_stats: dict) -> pl.DataFrame:
