@@ -169,12 +169,11 @@ def stage_can(mission: Mission, cfg: MissionConfig, write_signals=None) -> CanSt
             write_signals(iter(()))  # an empty table: a re-run without CAN clears old rows
         return empty
     from mobility.can import decode_logs, gnss_time_pairs, model_inputs
+    from mobility.can.gnss import gps_messages
     from mobility.can.mapping import wanted
 
     dbcs = mission_dbcs(mission, cfg)
-    collect = None
-    if cfg.gps:  # a GNSS time mapped by [gps] is the CAN clock reference too
-        collect = {str(v).split(".", 1)[0] for v in cfg.gps.values() if isinstance(v, str) and "." in v}
+    collect = gps_messages(cfg.gps) or None  # a GNSS time mapped by [gps] is the CAN clock reference too
     res = decode_logs(paths, dbcs, base_dir=mission.path, keep=wanted(cfg.can), write_signals=write_signals,
                       collect=collect)
     inputs = model_inputs(res.index, cfg.can, dbcs, consume=True,

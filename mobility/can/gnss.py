@@ -213,10 +213,7 @@ def read_gnss(paths, dbcs, gps_cfg: dict | None = None, *, base_dir=None,
     paths = list(paths)
     if not paths:
         return None
-    names = set(CANEDGE_OFFSETS)
-    if gps_cfg:
-        names |= {str(v).split(".", 1)[0] for k, v in gps_cfg.items() if k in GPS_KEYS and isinstance(v, str)
-                  and "." in str(v)}
+    names = set(CANEDGE_OFFSETS) | gps_messages(gps_cfg)
     std_ids, pgns = set(), set()
     for db in dbcs or ():
         for m in db.messages:
@@ -251,6 +248,11 @@ def read_gnss(paths, dbcs, gps_cfg: dict | None = None, *, base_dir=None,
             res.warnings.append(f"{', '.join(files)}: GNSS on channel {ch} decoded with the built-in {lay.name} "
                                 f"layout ({lay.dbc}), inferred from a real drive, not a published DBC")
     return res
+
+
+def gps_messages(gps_cfg: dict | None) -> set[str]:
+    """The messages the ``[gps]`` table names (``Message.Signal`` values): what a decode collects."""
+    return {v.split(".", 1)[0] for k, v in (gps_cfg or {}).items() if k in GPS_KEYS and isinstance(v, str) and "." in v}
 
 
 def _bare(gps_cfg: dict) -> set[str]:
@@ -513,5 +515,5 @@ def _epoch_s(t: dt.datetime) -> float:
 
 
 __all__ = ["CANEDGE_MAP", "GPS_KEYS", "KNOWN_GPS_KEYS", "LAYOUTS", "GnssMap", "GnssResult", "Layout",
-           "canedge_map", "detect_layouts", "fixes_from_signals", "gnss_map_for", "layout_db", "layout_frames",
-           "layout_mask", "map_from_config", "read_gnss"]
+           "canedge_map", "detect_layouts", "fixes_from_signals", "gnss_map_for", "gps_messages", "layout_db",
+           "layout_frames", "layout_mask", "map_from_config", "read_gnss"]
