@@ -1,5 +1,6 @@
 """Shared pieces for the asset definitions: the missions partitions, table metadata, schema checks."""
 
+import sys
 import warnings
 
 import dagster as dg
@@ -55,7 +56,7 @@ def _fmt(v) -> str:
     if v is None:
         return ""
     if isinstance(v, float):
-        return "NaN" if v != v else f"{v:.4g}"
+        return "NaN" if v != v else "0" if v == 0 else f"{v:.4g}"  # -0.0 reads "0", not "-0"
     if isinstance(v, list):
         return f"[{len(v)} item(s)]"
     s = str(v)
@@ -207,6 +208,54 @@ def schema_check(table: str, df: pl.DataFrame, asset: str | None = None) -> dg.A
     )
 
 
+# the attribute Dagster's serializable_error_info_from_exc_info reads first of a step's exception
+_DAGSTER_ERROR_ID_ATTR = "_redacted_error_uuid"
+_SERIALIZER = "serializable_error_info_from_exc_info"
+
+
+class MissionFailed(dg.Failure):
+    """A step failure that is one sentence: bad input or a failed blocking check, never a bug.
+
+    Dagster records a step's exception with the frames between its executor and the ``raise`` - all
+    of them Dagster's own - and the UI prints them under the message ("Stack Trace: ...execute_plan.py
+    ...") in the step's and again in the run's failure. For this failure they say nothing: while
+    Dagster turns *this* exception into its error record, ``sys.tracebacklimit`` is 0, so the record
+    has no frames and the UI shows the sentence alone. The window opens when Dagster's serializer
+    looks up its error-id attribute on the exception (its first read, checked by the caller's name)
+    and closes when ``traceback.TracebackException`` reads ``__notes__`` right after taking the
+    (empty) stack; nothing else runs in between. Any other exception keeps its stack; if Dagster
+    changes, the window does not open and the stack is shown again (``tests/test_ui_dagster_dev.py``
+    checks the stack is empty through a real ``dagster dev``). The stack of the input error itself
+    is in the run's debug log (``one_sentence_errors``). Never retried."""
+
+    def __init__(self, description: str, metadata: dict | None = None):
+        super().__init__(description=description, metadata=metadata, allow_retries=False)
+
+    def __getattr__(self, name):
+        if name == _DAGSTER_ERROR_ID_ATTR and sys._getframe(1).f_code.co_name == _SERIALIZER:
+            self.__dict__["_limit_before"] = (hasattr(sys, "tracebacklimit"), getattr(sys, "tracebacklimit", None))
+            sys.tracebacklimit = 0
+            return None
+        raise AttributeError(name)
+
+    @property
+    def __notes__(self):
+        saved = self.__dict__.pop("_limit_before", None)
+        if saved is not None:
+            had, limit = saved
+            if had:
+                sys.tracebacklimit = limit
+            else:
+                del sys.tracebacklimit
+        if "_notes" not in self.__dict__:
+            raise AttributeError("__notes__")  # no notes, as on any exception (add_note then makes the list)
+        return self.__dict__["_notes"]
+
+    @__notes__.setter
+    def __notes__(self, notes):
+        self.__dict__["_notes"] = notes
+
+
 def blocking_failures(results: list[dg.AssetCheckResult]) -> list[dg.AssetCheckResult]:
     """The results that block: failed with severity ERROR (every check of these assets is blocking)."""
     return [r for r in results if not r.passed and r.severity == dg.AssetCheckSeverity.ERROR]
@@ -215,23 +264,24 @@ def blocking_failures(results: list[dg.AssetCheckResult]) -> list[dg.AssetCheckR
 def checked(outputs, results: list[dg.AssetCheckResult]):
     """Yield the check results first, then - only if no blocking check failed - the outputs.
 
-    A blocking check that fails raises ``dg.Failure`` with the checks' sentences *before* any output
+    A blocking check that fails raises ``MissionFailed`` (a ``dg.Failure``) with the checks' sentences *before* any output
     is yielded, so nothing of the mission is stored by the step (the IO manager never sees it), the
     partition shows *failed* (not a green materialisation), the step's error is that sentence, and
     the downstream steps are skipped."""
     yield from results
     failed = blocking_failures(results)
     if failed:
-        raise dg.Failure(description="; ".join(r.description or f"check {r.check_name} failed" for r in failed),
-                         metadata={"failed_checks": dg.MetadataValue.json(
-                             [f"{r.asset_key.to_user_string() if r.asset_key else ''}:{r.check_name}" for r in failed])},
-                         allow_retries=False)
+        raise MissionFailed(
+            description="; ".join(r.description or f"check {r.check_name} failed" for r in failed),
+            metadata={"failed_checks": dg.MetadataValue.json(
+                [f"{r.asset_key.to_user_string() if r.asset_key else ''}:{r.check_name}" for r in failed])})
     yield from outputs
 
 
 def one_sentence_errors(fn):
-    """Bad input (``InputError``) fails the step with its one sentence (``dg.Failure``): that is what
-    the UI shows; the stack trace goes to the debug log only. Other exceptions are left as they are
+    """Bad input (``InputError``) fails the step with its one sentence (``MissionFailed``, a
+    ``dg.Failure`` recorded without a stack): that is what the UI shows; the stack trace goes to the
+    debug log only. Other exceptions are left as they are
     (a bug's stack trace is what its reader needs)."""
     import functools
     import inspect
@@ -241,7 +291,7 @@ def one_sentence_errors(fn):
 
     def fail(context, e):
         context.log.debug("".join(traceback.format_exception(e)))
-        return dg.Failure(description=str(e), allow_retries=False)
+        return MissionFailed(description=str(e))
 
     def _context(args, kwargs):
         return kwargs.get("context", args[0] if args else None)

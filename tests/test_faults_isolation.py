@@ -218,3 +218,52 @@ def test_failed_run_in_dagster_records_the_mission_row(tmp_path, faults, straigh
     assert row["status"] == "error"
     assert row["error"] == f"{dd}: step power_1hz failed: RuntimeError: injected fault"
     assert row["vehicle_type"] == "suv" and row["site"] == "boom"
+
+
+def test_an_input_error_fails_its_step_as_one_sentence_without_a_stack(tmp_path, straight_mission):
+    """What the UI prints of a failed step: the error's message and, when it has any, its frames
+    (all Dagster's for a dg.Failure). Bad input is the sentence naming the file, no frames, no
+    cause; its traceback is in the debug log. A bug keeps its stack, and the interpreter's
+    traceback limit is what it was."""
+    import sys
+    import traceback
+
+    import pipelines.definitions as d
+    from assets.common import MissionFailed
+
+    landing, lake = tmp_path / "landing", tmp_path / "lake"
+    dd = straight_mission(landing, "veh", "bad", n=20)
+    (dd / "mission.toml").write_text('vehicle = "no-such-car"\n')
+    defs = d.make_definitions(str(landing), str(lake))
+    had = hasattr(sys, "tracebacklimit")
+    with dg.instance_for_test() as instance:
+        instance.add_dynamic_partitions("missions", ["veh.bad"])
+        res = defs.resolve_job_def("ingest_mission").execute_in_process(
+            partition_key="veh.bad", instance=instance, raise_on_error=False)
+        debug = [e.message for e in instance.all_logs(res.run_id) if e.level == 10 and "Traceback" in (e.message or "")]
+    assert hasattr(sys, "tracebacklimit") == had
+    fails = [e.event_specific_data for e in res.all_events if e.is_step_failure]
+    assert fails
+    for f in fails:
+        (line,) = f.error.message.strip().splitlines()
+        assert line == f"assets.common.MissionFailed: {dd / 'mission.toml'}: unknown vehicle 'no-such-car'" + \
+            line.split("'no-such-car'", 1)[1]
+        assert f.error.stack == [] and f.error.cause is None and f.error.context is None
+        assert f.user_failure_data.description == line.split(": ", 1)[1]
+    assert debug and all("mobility.errors.InputError" in m and "no-such-car" in m for m in debug)
+
+    # outside Dagster's recording the exception is an ordinary one, with its frames
+    try:
+        raise MissionFailed("x.toml: bad")
+    except MissionFailed:
+        assert "in test_an_input_error" in traceback.format_exc()
+    assert hasattr(sys, "tracebacklimit") == had
+
+    # a bug in a step keeps its stack
+    @dg.asset
+    def buggy():
+        raise ZeroDivisionError("a bug")
+
+    r = dg.materialize([buggy], raise_on_error=False)
+    (err,) = [e.event_specific_data.error for e in r.all_events if e.is_step_failure]
+    assert err.cause is not None and err.cause.stack and "in buggy" in "".join(err.cause.stack)

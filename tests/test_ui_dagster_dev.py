@@ -7,7 +7,8 @@ GraphQL API the browser UI calls, over a landing with good and bad missions:
    passed), the no-fix partition shows failed with the check's sentence, and none of its rows reach
    the catalog; its ``missions`` row says ``error`` with that sentence;
 3. a run launched as the UI's *Materialize* does (the implicit asset job) over a mission whose
-   input is now bad fails with the input error's one sentence, and leaves a ``missions`` error row;
+   input is now bad fails with the input error's one sentence - no stack under it, the input
+   error's traceback in the debug log only - and leaves a ``missions`` error row;
 4. each batch of runs gets exactly one catalog refresh, after its last run ended;
 5. a mission folder removed from the landing leaves the partitions, the lake and the catalog.
 
@@ -118,6 +119,8 @@ def test_1_sensor_batch_checks_per_partition_nothing_of_the_failed_mission_publi
     fails = [e for e in dev.run_events(by_key["veh-b.nofix"]["runId"])
              if e["__typename"] == "ExecutionStepFailureEvent"]
     assert fails and fails[0]["error"]["message"].strip().endswith(sentence)
+    # ... alone: no stack under it (the UI prints a step error's frames, all Dagster's, when it has any)
+    assert all(f["error"]["stack"] == [] and f["error"]["cause"] is None for f in fails), fails
 
     # nothing of the failed mission in the catalog; its missions row says why
     for t in ("gps_fixes", "frames_1hz", "power_1hz", "duty_cycle", "mission_summary", "rejects"):
@@ -153,6 +156,11 @@ def test_2_a_ui_launched_failure_leaves_a_missions_error_row_and_one_refresh(ui)
         assert msg.endswith(f"{toml}: unknown vehicle 'no-such-vehicle'; did you mean ['stryker-icv']?") or \
             f"{toml}: unknown vehicle 'no-such-vehicle'" in msg.splitlines()[-1], msg
         assert len(msg.splitlines()) == 1, msg
+        # the sentence alone: no frames under it (the input error's own stack is in the debug log)
+        assert fail["error"]["stack"] == [] and fail["error"]["cause"] is None, fail
+        debug = [e["message"] for e in dev.run_events(run_id) if e.get("level") == "DEBUG"
+                 and "Traceback" in (e.get("message") or "")]
+        assert any("InputError" in d and "no-such-vehicle" in d for d in debug), debug
         dev.wait_for(lambda: len(_refreshes(dev)) == 2 and _done(_refreshes(dev)),
                      "the catalog refresh after the UI's run", TIMEOUT_S)
         ((status, error),) = _sql(dev, "select status, error from missions where mission_id = 'good2'")
