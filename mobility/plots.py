@@ -151,8 +151,8 @@ def exceedance_png(curves: dict[str, pl.DataFrame], title: str | None = None) ->
     ax.set_ylim(0, 100)
     ax.set_title(f"Exceedance - {title}" if title else "Exceedance (percent of time power greater than)")
     ax.grid(alpha=0.3)
-    if 0 < n <= 3:
-        ax.legend(loc="upper right")
+    if 0 < n <= 3:  # lower left: the curves fall from (low power, 100 %) to (high power, 0 %)
+        ax.legend(loc="lower left")
     elif n <= 14:
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=2, frameon=False)
     return png_bytes(fig, CURVE_COLOURS)
@@ -171,13 +171,26 @@ def route_points(frames: pl.DataFrame, power: pl.DataFrame) -> pl.DataFrame:
                            north_km=(pl.col("y_m") - pl.col("y_m").first()) / 1000.0)
 
 
+def route_cmap():
+    """``RdBu_r`` without its middle third: light blue just below 0 kW, light red just above, never
+    the near-white centre (which made the route vanish where the power was near 0 - at cruise on
+    the flat - on the white plot)."""
+    from matplotlib import colormaps
+    from matplotlib.colors import ListedColormap
+
+    base = colormaps["RdBu_r"]
+    return ListedColormap(np.vstack([base(np.linspace(0.0, 1 / 3, 128)), base(np.linspace(2 / 3, 1.0, 128))]),
+                          name="RdBu_r_no_white")
+
+
 def route_png(frames: pl.DataFrame, power: pl.DataFrame, title: str | None = None,
               max_points: int = 6000) -> bytes:
     """The mission's route in its projected coordinates (``frames_1hz.x_m, y_m``: UTM, metres),
     each second coloured by the modelled power at the wheels (``power_1hz.p_mobility_kw``; red
     delivered, blue absorbed: the diverging ``RdBu`` map, readable with the common colour-vision
     deficiencies, centred on 0 and clipped to the 1st-99th percentile so one spike does not wash out
-    the rest). No map tiles: km east and north of the first fix, at equal scale (:func:`route_points`).
+    the rest; its near-white middle left out, :func:`route_cmap`, so seconds near 0 kW stay visible
+    on the white plot). No map tiles: km east and north of the first fix, at equal scale (:func:`route_points`).
     Start: triangle, end: square."""
     from matplotlib.colors import TwoSlopeNorm
 
@@ -193,7 +206,7 @@ def route_png(frames: pl.DataFrame, power: pl.DataFrame, title: str | None = Non
         if ok.any():
             lo, hi = np.percentile(p[ok], [1, 99])
             lo, hi = min(lo, -1.0), max(hi, 1.0)
-            sc = ax.scatter(x[ok], y[ok], c=np.clip(p[ok], lo, hi), s=10, cmap="RdBu_r",
+            sc = ax.scatter(x[ok], y[ok], c=np.clip(p[ok], lo, hi), s=10, cmap=route_cmap(),
                             norm=TwoSlopeNorm(vmin=lo, vcenter=0.0, vmax=hi), linewidths=0, zorder=2)
             fig.colorbar(sc, ax=ax, label="modelled power at the wheels (kW)", shrink=0.9)
         ax.plot(x[0], y[0], marker="^", color="k", ms=8, ls="none", label="start", zorder=3)

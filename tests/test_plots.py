@@ -132,3 +132,29 @@ def test_route_map_is_coloured_red_for_delivered_and_blue_for_absorbed_power():
     blue_x = cols[(blue[band].any(axis=0)) & plot_area]
     assert len(red_x) > 50 and len(blue_x) > 50
     assert np.median(red_x) < np.median(blue_x)  # delivered power west (start), absorbed east (end)
+
+
+def test_route_map_shows_the_route_where_the_power_is_near_zero():
+    """At cruise on the flat the power is near 0 kW; the diverging map's white middle drew those
+    seconds white on the white plot and the route vanished there. Every part of the track is
+    drawn in a colour clearly apart from the background (CIE76 ΔE* > 15 from white)."""
+    n = 400
+    utc = [dt.datetime(2011, 12, 16, 15) + dt.timedelta(seconds=s) for s in range(n)]
+    frames = pl.DataFrame({"utc": utc, "x_m": 500_000.0 + 5.0 * np.arange(n), "y_m": np.full(n, 4e6),
+                           "utm_epsg": [32616] * n})
+    # +-80 kW at the ends set the scale; the middle 300 s are within +-1 kW
+    p = np.where(np.arange(n) < 50, 80.0, np.where(np.arange(n) >= n - 50, -80.0, 0.5 * np.sin(np.arange(n))))
+    img = np.asarray(Image.open(io.BytesIO(plots.route_png(frames, pl.DataFrame({"utc": utc, "p_mobility_kw": p}),
+                                                           "veh / m"))).convert("RGB")).astype(float) / 255
+    lab = np.apply_along_axis(lambda c: _lab(_linear(c)), 2, img)
+    de_white = np.linalg.norm(lab - _lab(_linear([1.0, 1.0, 1.0]))[None, None, :], axis=2)
+    cols = np.arange(img.shape[1])
+    plot_area = cols < 0.8 * img.shape[1]
+    ends = (img[..., 0] - img[..., 2] > 0.2) & (img[..., 1] < 0.35) & plot_area[None, :]  # the dark red start
+    row = int(np.argmax(ends.sum(axis=1)))
+    xs = cols[ends[row]]
+    x0, x1 = xs.min(), xs.max()  # the start's red span: 50 of 400 s -> the track's scale
+    span = (x1 - x0) * n / 50
+    mid = slice(int(x0 + 0.2 * span), int(x0 + 0.8 * span))  # well inside the near-0 kW seconds
+    track = de_white[max(0, row - 2):row + 3, mid].max(axis=0)
+    assert track.min() > 15, track.min()
