@@ -574,33 +574,28 @@ def align(gps: GpsSpeeds, can: CanTiming | None, *, gps_lag_s: float, gps_lag_so
     lag = _LagChoice(gps_lag_s, "config" if gps_lag_source == "config" else "default")
     pos_fit = _lag_from_positions(gps) if auto else None
     if can is None:
-        if auto and pos_fit is not None:
-            lag.use(pos_fit, "auto-positions", "no CAN speed: the lag from speed over ground against speed from positions")
-        elif auto:
-            lag.note = "gps_lag_s = auto needs CAN speed or speed over ground with positions; default used"
+        if auto:
+            lag.from_positions(pos_fit, "no CAN speed: the lag from speed over ground against speed from positions",
+                               "gps_lag_s = auto needs CAN speed or speed over ground with positions; default used")
         return _alignment(lag, ClockFit(np.nan, np.nan, np.nan, 0.0, "none", {}), None)
     ok_gps = gps.has_fix & np.isfinite(gps.speed_mps)
     gps_t, gps_v = gps.t_s[ok_gps], gps.speed_mps[ok_gps]
     clock, independent = _can_clock(can, gps_t, gps_v, clock_offset_s, clock_drift)
     if not independent and clock.method != "none":
-        if auto and pos_fit is not None:
-            lag.use(pos_fit, "auto-positions", "CAN clock found from speed correlation; the lag from speed over "
-                    "ground against speed from positions")
-        elif auto:
-            lag.note = ("gps_lag_s = auto but the CAN clock was estimated from the same speeds and "
-                        "the positions could not give the lag: default lag used")
+        if auto:
+            lag.from_positions(pos_fit, "CAN clock found from speed correlation; the lag from speed over ground "
+                               "against speed from positions", "gps_lag_s = auto but the CAN clock was estimated "
+                               "from the same speeds and the positions could not give the lag: default lag used")
         # CAN aligned to GPS speed => true logger offset = offset - lag
         clock = ClockFit(clock.offset_s - lag.lag_s, clock.drift, clock.residual_s, clock.confidence,
                          clock.method, {**clock.details, "offset_vs_gps_speed_s": clock.offset_s})
     can_note = None
     if clock.method == "none" or not np.isfinite(clock.offset_s):
         can_note = "CAN could not be aligned to UTC: " + str(clock.details.get("reason", ""))
-        if auto and pos_fit is not None:  # the other estimator, not silently the default
-            lag.use(pos_fit, "auto-positions", "CAN could not be aligned: the lag from speed over ground "
-                    "against speed from positions")
-        elif auto:
-            lag.note = ("gps_lag_s = auto, CAN could not be aligned and the positions could not give the "
-                        "lag: default lag used")
+        if auto:  # the other estimator, not silently the default
+            lag.from_positions(pos_fit, "CAN could not be aligned: the lag from speed over ground against speed "
+                               "from positions", "gps_lag_s = auto, CAN could not be aligned and the positions "
+                               "could not give the lag: default lag used")
     elif auto and independent and can.t_log_s is not None:
         fit = estimate_lag(to_utc(can.t_log_s, clock.offset_s, clock.drift), can.speed_mps, gps_t, gps_v)
         if np.isfinite(fit.lag_s) and fit.confidence >= MIN_LAG_CONFIDENCE:
@@ -625,6 +620,14 @@ class _LagChoice:
         self.lag_s, self.method, self.fit = fit.lag_s, method, fit
         if note is not None:
             self.note = note
+
+    def from_positions(self, pos_fit: LagFit | None, used: str, unused: str) -> None:
+        """The lag from speed over ground against the speed from positions ("auto-positions",
+        note ``used``) when the positions gave one; else the default stays, note ``unused``."""
+        if pos_fit is not None:
+            self.use(pos_fit, "auto-positions", used)
+        else:
+            self.note = unused
 
 
 def _lag_from_positions(gps: GpsSpeeds) -> LagFit | None:
