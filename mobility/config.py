@@ -19,7 +19,7 @@ from typing import Any
 from mobility.errors import InputError
 from mobility.resistance import MR_MODELS
 from mobility.terrain import SOILS, SOILS_TEXT
-from mobility.validate import Range, bins, known_keys, number, table
+from mobility.validate import Range, bins, known_keys, number, one_of, table
 from mobility.vehicles import Vehicle, load_vehicle
 
 ID_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")  # always fullmatch (a trailing \n passes $)
@@ -184,18 +184,12 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
     else:
         lag = number(src, "gps_lag_s", lag, MISSION_RANGES["gps_lag_s"])
         lag_source = "config" if "gps_lag_s" in d else "default"
-    mr = d.get("motion_resistance", D["motion_resistance"])
-    if mr not in MR_MODELS:
-        raise InputError(src, f"'motion_resistance' must be one of {tuple(MR_MODELS)}, got {mr!r}")
-    step = d.get("step", D["step"])
-    if step not in STEP_CONVENTIONS:
-        raise InputError(src, f"'step' must be one of {STEP_CONVENTIONS}, got {step!r}")
-    kin = d.get("kinematics", D["kinematics"])
-    if kin not in KINEMATICS:
-        raise InputError(src, f"'kinematics' must be one of {KINEMATICS}, got {kin!r}")
+    mr = one_of(src, "motion_resistance", d.get("motion_resistance", D["motion_resistance"]), MR_MODELS)
+    step = one_of(src, "step", d.get("step", D["step"]), STEP_CONVENTIONS)
+    kin = one_of(src, "kinematics", d.get("kinematics", D["kinematics"]), KINEMATICS)
     receiver = d.get("receiver")
-    if receiver is not None and receiver not in RECEIVER_PROFILES:
-        raise InputError(src, f"'receiver' must be one of {RECEIVER_PROFILES}, got {receiver!r}")
+    if receiver is not None:
+        one_of(src, "receiver", receiver, RECEIVER_PROFILES)
     draws = _float(src, d, "uncertainty_draws", D["uncertainty_draws"])
     soil = d.get("soil", D["soil"])
     if soil not in SOILS:
@@ -216,11 +210,8 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
             raise InputError(src, f"[gps] '{k}' must be a \"Message.Signal\" name, got {gps[k]!r}")
     if gps and not {"latitude", "longitude"} <= set(gps):
         raise InputError(src, "[gps] needs 'latitude' and 'longitude' (\"Message.Signal\" names)")
-    if gps.get("fix_values", "ublox") not in GPS_FIX_VALUES:
-        raise InputError(src, f"[gps] 'fix_values' must be one of {GPS_FIX_VALUES}, got {gps['fix_values']!r}")
-    grade_method = d.get("grade_method", D["grade_method"])
-    if grade_method not in GRADE_METHODS:
-        raise InputError(src, f"'grade_method' must be one of {GRADE_METHODS}, got {grade_method!r}")
+    one_of(src, "fix_values", gps.get("fix_values", "ublox"), GPS_FIX_VALUES, where="[gps] ")
+    grade_method = one_of(src, "grade_method", d.get("grade_method", D["grade_method"]), GRADE_METHODS)
     drawbar = d.get("drawbar_n", D["drawbar_n"])
     if isinstance(drawbar, str):  # a CAN signal "Message.Signal" giving the drawbar load in N
         if "drawbar_n" in can and can["drawbar_n"] != drawbar:

@@ -47,6 +47,15 @@ def number(src: Any, key: str, value: Any, rng: Range) -> float:
     return int(value) if rng.integer else float(value)
 
 
+def one_of(src: Any, key: str, value: Any, choices, where: str = "") -> Any:
+    """``value`` if it is one of the names ``choices``, else ``InputError(src, "<where>'<key>' must
+    be one of (...), got <value>")`` (a value of another type included: a list is not a name)."""
+    names = tuple(choices)
+    if not isinstance(value, str) or value not in names:
+        raise InputError(src, f"{where}'{key}' must be one of {names}, got {value!r}")
+    return value
+
+
 def table(src: Any, key: str, value: Any) -> dict:
     if not isinstance(value, dict):
         raise InputError(src, f"'{key}' must be a table, got {value!r}")
