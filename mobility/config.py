@@ -49,6 +49,20 @@ KNOWN_KEYS = {
 }
 
 
+def check_gps_table(src: Any, gps: dict) -> dict:
+    """The ``[gps]`` table checked (``mobility.can.gnss`` reads it): known keys, every mapping a
+    ``"Message.Signal"`` name, latitude and longitude both given (or an empty table), a known
+    ``fix_values``. Raises ``InputError(src, ...)``."""
+    known_keys(src, "[gps]", gps, GPS_KEYS)
+    for k in GPS_MAPPING_KEYS:
+        if k in gps and not isinstance(gps[k], str):
+            raise InputError(src, f"[gps] '{k}' must be a \"Message.Signal\" name, got {gps[k]!r}")
+    if gps and not {"latitude", "longitude"} <= set(gps):
+        raise InputError(src, "[gps] needs 'latitude' and 'longitude' (\"Message.Signal\" names)")
+    one_of(src, "fix_values", gps.get("fix_values", "ublox"), GPS_FIX_VALUES, where="[gps] ")
+    return gps
+
+
 def check_id(value: str, what: str = "id") -> str:
     """Validate a vehicle or mission id (CONTRACT §3): ``[A-Za-z0-9][A-Za-z0-9_-]{0,63}``."""
     if not isinstance(value, str) or not ID_RE.fullmatch(value):
@@ -203,14 +217,7 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
     )
     can = table(src, "can", d.get("can", {}) or {})
     known_keys(src, "[can]", can, CAN_KEYS)
-    gps = table(src, "gps", d.get("gps", {}) or {})
-    known_keys(src, "[gps]", gps, GPS_KEYS)
-    for k in GPS_MAPPING_KEYS:
-        if k in gps and not isinstance(gps[k], str):
-            raise InputError(src, f"[gps] '{k}' must be a \"Message.Signal\" name, got {gps[k]!r}")
-    if gps and not {"latitude", "longitude"} <= set(gps):
-        raise InputError(src, "[gps] needs 'latitude' and 'longitude' (\"Message.Signal\" names)")
-    one_of(src, "fix_values", gps.get("fix_values", "ublox"), GPS_FIX_VALUES, where="[gps] ")
+    gps = check_gps_table(src, table(src, "gps", d.get("gps", {}) or {}))
     grade_method = one_of(src, "grade_method", d.get("grade_method", D["grade_method"]), GRADE_METHODS)
     drawbar = d.get("drawbar_n", D["drawbar_n"])
     if isinstance(drawbar, str):  # a CAN signal "Message.Signal" giving the drawbar load in N

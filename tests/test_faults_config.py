@@ -5,6 +5,7 @@ refused with one line."""
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -167,3 +168,18 @@ def test_vehicle_names_never_reach_the_file_system(tmp_path, ref):
     assert "catalog" in str(e.value)
     with pytest.raises(InputError, match="catalog"):
         _parse({"vehicle": {"base": name, "mass_kg": 1000.0}})
+
+
+def test_gps_table_given_to_the_gnss_reader_is_checked_as_mission_toml_is():
+    """mobility.can.gnss.map_from_config (the [gps] table given directly, not through mission.toml)
+    refuses what parse_mission refuses, in the same sentences (config.check_gps_table)."""
+    from mobility.can.gnss import map_from_config
+
+    for gps, words in [({"latitude": "a.b"}, "[gps] needs 'latitude' and 'longitude'"),
+                       ({"latitude": "a.b", "longitude": 3}, "[gps] 'longitude' must be a \"Message.Signal\" name"),
+                       ({"latitude": "a.b", "longitude": "a.c", "lat": "x"}, "unknown key(s) ['lat'] in [gps]")]:
+        with pytest.raises(InputError) as e:
+            map_from_config(gps, {}, set())
+        assert str(e.value).startswith("mission.toml [gps]: ") and words in str(e.value), str(e.value)
+        with pytest.raises(InputError, match=re.escape(words)):
+            _parse({"gps": gps})

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-from mobility.config import GPS_FIX_VALUES, GPS_MAPPING_KEYS
+from mobility.config import GPS_FIX_VALUES, GPS_MAPPING_KEYS, check_gps_table
 from mobility.config import GPS_KEYS as KNOWN_GPS_KEYS
 from mobility.errors import InputError
 from mobility.schemas import GPS_FIXES, conform
@@ -270,22 +270,12 @@ def map_from_config(gps_cfg: dict | None, known: dict[str, str | None], decoded:
         return None
     from mobility.can.mapping import _resolve
 
-    unknown = sorted(set(gps_cfg) - set(KNOWN_GPS_KEYS))
-    if unknown:
-        raise InputError(_WHERE, f"unknown key(s) {unknown}; known keys: {sorted(KNOWN_GPS_KEYS)}")
-    for k in ("latitude", "longitude"):
-        if k not in gps_cfg:
-            raise InputError(_WHERE, f"'{k}' is required (a \"Message.Signal\" name)")
-    fv = gps_cfg.get("fix_values", "ublox")
-    if fv not in FIX_VALUES:
-        raise InputError(_WHERE, f"'fix_values' must be one of {FIX_VALUES}, got {fv!r}")
-    kw: dict = {"fix_values": fv, "origin": "[gps]"}
+    check_gps_table(_WHERE, gps_cfg)  # what mission.toml's parse checks, for a table given directly
+    kw: dict = {"fix_values": gps_cfg.get("fix_values", "ublox"), "origin": "[gps]"}
     for key, fld in GPS_KEYS.items():
         v = gps_cfg.get(key)
         if v is None:
             continue
-        if not isinstance(v, str):
-            raise InputError(_WHERE, f"'{key}' must be a \"Message.Signal\" name, got {v!r}")
         try:
             kw[fld] = _resolve(v, known, decoded)
         except InputError as e:
