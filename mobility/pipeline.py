@@ -160,7 +160,8 @@ def stage_can(mission: Mission, cfg: MissionConfig, write_signals=None) -> CanSt
     chunk by chunk (``mobility.can.logs``). ``write_signals``: called once with the iterable of
     ``can_signals`` chunks, which it must consume (a lake or Parquet writer); the stage then holds
     no more than a chunk of them (``CanStage.signals`` is empty). Without it they are collected.
-    ``stats["warnings"]``: the CAN stage's warnings (a % torque without a reference torque)."""
+    ``stats["warnings"]``: the CAN stage's warnings (a % torque without a reference torque, frames
+    decoded by a DBC message of the other CAN format)."""
     paths = mission.files_of("can:")
     empty = CanStage(schemas.empty(schemas.CAN_SIGNALS), schemas.empty(schemas.REJECTS), None, None,
                      {"n_frames": 0, "files": 0, "warnings": []})
@@ -180,7 +181,7 @@ def stage_can(mission: Mission, cfg: MissionConfig, write_signals=None) -> CanSt
                           vehicle_reference_torque_nm=cfg.vehicle.engine.reference_torque_nm)
     pairs = gnss_time_pairs(res.index)
     stats = dict(res.stats)
-    warnings = []
+    warnings = list(res.stats.get("warnings", []))  # the decoder's (CAN FD frames on classic messages)
     if cfg.gps and res.gnss_signals is not None and res.gnss_signals.height:
         from mobility.can.gnss import fixes_from_signals, gnss_map_for
 

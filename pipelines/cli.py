@@ -72,6 +72,8 @@ def cmd_can(a) -> int:
     res = decode_logs(a.files, load_dbcs(a.dbc), keep=lambda _m, _s: False,
                       write_signals=lambda chunks: write_parquet_chunks(chunks, a.output, CAN_SIGNALS))
     rejects = combine_rejects(res.rejects)
+    for w in res.stats.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
     und = rejects.filter(pl.col("reason").str.starts_with(R_UNDECODED))
     for (f,), g in und.group_by("source_file", maintain_order=True):
         print(f"warning: {f}: {g.height} frames of {g['reason'].n_unique()} ids not decoded by "

@@ -29,7 +29,7 @@ def _frames_for(db, n_per_msg: int, seed: int) -> pl.DataFrame:
             continue
         for i in range(n_per_msg):
             data = bytes(rng.integers(0, 256, m.length, dtype=np.uint8))
-            rows.append((i * 0.01, "0", m.frame_id, bool(m.is_extended_frame), m.length, data, len(rows)))
+            rows.append((i * 0.01, "0", m.frame_id, bool(m.is_extended_frame), False, m.length, data, len(rows)))
     return pl.DataFrame(rows, schema=FRAMES, orient="row")
 
 
@@ -74,7 +74,7 @@ def test_every_value_equals_cantools_random_payloads(dbc):
 def test_short_frames_are_rejected_like_cantools():
     db = cantools.database.load_file(str(CT / "abs.dbc"))
     m = db.get_message_by_name("BREMSE_33")
-    frames = pl.DataFrame([(0.0, "0", m.frame_id, False, 5, bytes(5), 7), (0.1, "0", m.frame_id, False, 8, bytes(8), 8)],
+    frames = pl.DataFrame([(0.0, "0", m.frame_id, False, False, 5, bytes(5), 7), (0.1, "0", m.frame_id, False, False, 8, bytes(8), 8)],
                           schema=FRAMES, orient="row")
     with pytest.raises(cantools.database.errors.DecodeError):
         m.decode(bytes(5))
@@ -130,7 +130,7 @@ def test_load_dbcs_bad_file_names_it(tmp_path):
 def test_stats_coverage_and_undecoded_ids():
     db = cantools.database.load_file(str(CT / "motohawk.dbc"))
     m = db.messages[0]
-    rows = [(0.0, "0", m.frame_id, False, 8, bytes(8), 1), (0.1, "0", 0x555, False, 2, b"\x01\x02", 2)]
+    rows = [(0.0, "0", m.frame_id, False, False, 8, bytes(8), 1), (0.1, "0", 0x555, False, False, 2, b"\x01\x02", 2)]
     res = decode(pl.DataFrame(rows, schema=FRAMES, orient="row"), [db], obd2=False)
     assert res.stats["n_decoded_frames"] == 1
     assert res.stats["undecoded_ids"] == {"0x555": 1}

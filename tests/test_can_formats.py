@@ -35,8 +35,8 @@ def _t0(res, path) -> float:
     return res.stats.get("t0_epoch_s", 0.0) if res.stats["format"] in ("blf", "trc") else 0.0
 
 
-def _check_same(path: Path, res, msgs: list[can.Message], mf4_start: float = 0.0):
-    data_msgs = [m for m in msgs if not (m.is_error_frame or m.is_remote_frame or m.is_fd)]
+def _check_same(path: Path, res, msgs: list[can.Message], mf4_start: float = 0.0, fd_by_length: bool = False):
+    data_msgs = [m for m in msgs if not (m.is_error_frame or m.is_remote_frame)]  # CAN FD data frames too
     assert res.stats["messages"] == len(msgs), path.name
     assert res.frames.height == len(data_msgs), path.name
     f = res.frames
@@ -46,16 +46,15 @@ def _check_same(path: Path, res, msgs: list[can.Message], mf4_start: float = 0.0
     np.testing.assert_allclose(f["t_log_s"].to_numpy() + t0, [m.timestamp for m in data_msgs], rtol=0, atol=2e-6)
     assert f["frame_id"].to_list() == [m.arbitration_id for m in data_msgs]
     assert f["is_extended"].to_list() == [m.is_extended_id for m in data_msgs]
+    # python-can's CSV has no FD column: a frame of more than 8 bytes can only be CAN FD
+    assert f["is_fd"].to_list() == [len(m.data) > 8 if fd_by_length else m.is_fd for m in data_msgs]
     assert f["data"].to_list() == [bytes(m.data) for m in data_msgs]
     assert f["dlc"].to_list() == [len(m.data) for m in data_msgs]
     assert f["channel"].to_list() == [None if m.channel is None else str(m.channel) for m in data_msgs]
     kinds = {"error frame": sum(m.is_error_frame for m in msgs),
-             "remote frame": sum(m.is_remote_frame and not m.is_error_frame and not m.is_fd for m in msgs),
-             "CAN FD frame (not decoded)": sum(m.is_fd and not m.is_error_frame for m in msgs)}
+             "remote frame": sum(m.is_remote_frame and not m.is_error_frame for m in msgs)}
     got = res.stats["rejects_by_reason"]
     for k, v in kinds.items():
-        if k == "remote frame" and res.stats["format"] == "asc":
-            continue  # python-can counts ASC FD remote frames as FD; the total is checked above
         assert got.get(k, 0) == v, (path.name, k, got)
 
 
@@ -110,8 +109,6 @@ def test_candump_and_csv_written_by_python_can(tmp_path, kind, gz):
     path = tmp_path / ("x.log" if kind == "candump" else "x.csv")
     w = can.CanutilsLogWriter(str(path)) if kind == "candump" else can.CSVWriter(str(path))
     for m in _msgs_for_writers():
-        if kind == "csv" and m.is_fd:
-            continue
         w.on_message_received(m)
     w.stop()
     if gz:
@@ -124,7 +121,72 @@ def test_candump_and_csv_written_by_python_can(tmp_path, kind, gz):
     peer_msgs = list(can.CanutilsLogReader(str(path)) if kind == "candump" else can.CSVReader(str(path)))
     assert sniff_can(path_in) == kind
     res = read_frames(path_in)
-    _check_same(path_in, res, peer_msgs)
+    _check_same(path_in, res, peer_msgs, fd_by_length=kind == "csv")
+    assert res.frames.filter(pl.col("frame_id") == 0x100)["data"].to_list() == [bytes(12)]
+
+
+def _fd_msgs() -> list[can.Message]:
+    """Classic and CAN FD data frames (every FD length, BRS/ESI, 11- and 29-bit ids, random bytes)
+    with an FD remote-free mix and one classic remote frame."""
+    rng = np.random.default_rng(7)
+    out = []
+    t = 1.0
+    for k, n in enumerate((0, 1, 8, 12, 16, 20, 24, 32, 48, 64, 64)):
+        ext = k % 2 == 1
+        out.append(can.Message(timestamp=t, arbitration_id=(0x18FF1200 + k) if ext else 0x200 + k, is_extended_id=ext,
+                               is_fd=True, bitrate_switch=k % 3 == 0, error_state_indicator=k % 4 == 0,
+                               data=bytes(rng.integers(0, 256, n, dtype=np.uint8)), channel=0))
+        out.append(can.Message(timestamp=t + 0.25, arbitration_id=0x100 + k, is_extended_id=False,
+                               data=bytes(rng.integers(0, 256, min(n, 8), dtype=np.uint8)), channel=1))
+        t += 0.5
+    out.append(can.Message(timestamp=t, arbitration_id=0x7FF, is_remote_frame=True, dlc=2, channel=0))
+    return out
+
+
+@pytest.mark.parametrize("kind", ["blf", "asc", "mf4", "candump", "csv"])
+def test_can_fd_frames_written_by_python_can_equal_python_can(tmp_path, kind):
+    """CAN FD data frames (0-64 bytes) written by python-can's writers are frames, byte for byte
+    and flag for flag as python-can's readers give them (its CSV has no FD column: FD by length)."""
+    path = tmp_path / {"blf": "x.blf", "asc": "x.asc", "mf4": "x.mf4", "candump": "x.log", "csv": "x.csv"}[kind]
+    msgs = _fd_msgs()
+    if kind == "mf4":  # python-can's MF4 writer keeps one channel group per kind: no remote frames here
+        msgs = [m for m in msgs if not m.is_remote_frame]
+    with can.Logger(str(path)) as w:
+        for m in msgs:
+            w.on_message_received(m)
+    peer = list(can.LogReader(str(path)))
+    assert sum(m.is_fd for m in peer) >= (10 if kind != "csv" else 0)
+    res = read_frames(path)
+    start = 0.0
+    if kind == "mf4":
+        import datetime as dt
+        start = res.stats["start_time_utc"].replace(tzinfo=dt.UTC).timestamp()
+    _check_same(path, res, peer, mf4_start=start, fd_by_length=kind == "csv")
+    # ASC: a CANFD line of data length 0 is a remote frame to python-can (and so to us)
+    n_fd = {"csv": sum(len(m.data) > 8 for m in msgs), "asc": 10}.get(kind, 11)
+    assert res.frames["is_fd"].sum() == n_fd
+    assert sorted(res.frames["dlc"].unique().to_list()) == [0, 1, 8, 12, 16, 20, 24, 32, 48, 64]
+
+
+def test_trc_can_fd_records_equal_python_can(tmp_path):
+    """PEAK TRC 2.1 CAN FD records (types FD, FB, FE, BI; DLC column 'L' as FD code) read through
+    python-can's TRCReader: frames with is_fd, every data byte kept."""
+    body = [
+        "      1        10.000 DT 1      0100 Rx -  8    01 02 03 04 05 06 07 08",
+        "      2        20.000 FD 1      0200 Rx -  9    " + " ".join(f"{i:02X}" for i in range(12)),
+        "      3        30.000 FB 1  18FF1234 Rx -  15   " + " ".join(f"{i:02X}" for i in range(64)),
+        "      4        40.000 FE 2      0300 Tx -  13   " + " ".join(f"{255 - i:02X}" for i in range(32)),
+        "      5        50.000 BI 1      0301 Rx -  4    0A 0B 0C 0D",
+        "      6        60.000 RR 1      0704 Rx -  1",
+    ]
+    head = [";$FILEVERSION=2.1", ";$STARTTIME=44548.6028595139", ";$COLUMNS=N,O,T,B,I,d,R,L,D", ";"]
+    p = tmp_path / "fd.trc"
+    p.write_text("\n".join(head + body) + "\n")
+    peer = list(can.LogReader(str(p)))
+    res = read_frames(p)
+    _check_same(p, res, peer)
+    assert res.frames["is_fd"].to_list() == [False, True, True, True, True]
+    assert res.frames["dlc"].to_list() == [8, 12, 64, 32, 4]
 
 
 def test_sniff_rejects_other_files(tmp_path):
@@ -222,3 +284,31 @@ def test_gzip_binary_and_trc_variants_equal_plain(tmp_path, src):
     a, b = read_frames(src), read_frames(gz)
     assert a.frames.equals(b.frames)
     assert a.stats["messages"] == b.stats["messages"]
+
+
+def test_candump_fd_lines_and_their_bad_forms(tmp_path):
+    """candump CAN FD lines (``id##<flags><data>``) are frames; a bad flags digit, non-hex data, a
+    length CAN FD cannot have (9 bytes) and the error flag are rejects naming why."""
+    lines = [
+        "(1.000000) can0 123##1" + "AB" * 12,            # FD, BRS, 12 bytes
+        "(1.100000) can0 12345678##0" + "01" * 64,       # FD, 29-bit, 64 bytes
+        "(1.200000) can0 124##" + "0" * 8,               # flags 0, then 7 hex digits: odd
+        "(1.300000) can0 125##Z" + "00" * 8,             # flags not hex
+        "(1.400000) can0 126##1" + "00" * 9,             # 9 bytes: not a CAN FD length
+        "(1.500000) can0 20000080##0" + "00" * 8,        # error flag
+        "(1.600000) can0 127#0102",                      # classic
+    ]
+    p = tmp_path / "fd.log"
+    p.write_text("\n".join(lines) + "\n")
+    res = read_frames(p)
+    f = res.frames
+    assert f["frame_id"].to_list() == [0x123, 0x12345678, 0x127]
+    assert f["is_fd"].to_list() == [True, True, False]
+    assert f["data"].to_list() == [b"\xab" * 12, b"\x01" * 64, b"\x01\x02"]
+    assert f["is_extended"].to_list() == [False, True, False]
+    why = dict(zip(res.rejects["line_no"].to_list(), res.rejects["reason"].to_list()))
+    assert why[3].startswith("bad CAN FD data field")
+    assert why[4].startswith("bad CAN FD data field")
+    assert why[5] == "bad CAN FD data length (not 0-8, 12, 16, 20, 24, 32, 48 or 64 bytes)"
+    assert why[6] == "error frame"
+    assert len(why) == 4

@@ -63,8 +63,8 @@ def test_bam_reassembly_by_hand():
     cm = bytes([32, 10, 0, 2, 0xFF, 0xE3, 0xFE, 0x00])
     dt1 = bytes([1]) + bytes(range(7))
     dt2 = bytes([2]) + bytes([7, 8, 9, 0xFF, 0xFF, 0xFF, 0xFF])
-    rows = [(0.0, "1", 0x1CECFF31, True, 8, cm, 1), (0.05, "1", 0x1CEBFF31, True, 8, dt1, 2),
-            (0.10, "1", 0x1CEBFF31, True, 8, dt2, 3)]
+    rows = [(0.0, "1", 0x1CECFF31, True, False, 8, cm, 1), (0.05, "1", 0x1CEBFF31, True, False, 8, dt1, 2),
+            (0.10, "1", 0x1CEBFF31, True, False, 8, dt2, 3)]
     tp, st = J.reassemble_tp(pl.DataFrame(rows, schema=FRAMES, orient="row"))
     assert st["tp_sessions"] == 1
     assert tp["data"][0] == bytes(range(10))
@@ -114,7 +114,7 @@ def test_not_available_rule_on_j1939_dbc_random_payloads():
     rng = np.random.default_rng(5)
     m = db.get_message_by_name("Message1")
     datas = [bytes(rng.integers(0, 256, 8, dtype=np.uint8)) for _ in range(400)] + [b"\xFE" + bytes(7), b"\xFF" * 8]
-    rows = [(i * 0.01, "0", m.frame_id, True, 8, d, i) for i, d in enumerate(datas)]
+    rows = [(i * 0.01, "0", m.frame_id, True, False, 8, d, i) for i, d in enumerate(datas)]
     res = decode(pl.DataFrame(rows, schema=FRAMES, orient="row"), [db])
     got = res.signals.filter(pl.col("signal") == "Signal1").sort("t_log_s")["value"].to_list()
     for d, g in zip(datas, got):

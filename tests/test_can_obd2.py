@@ -72,10 +72,10 @@ def test_obd_speed_agrees_with_gnss_speed():
 
 
 def test_non_mode01_and_short_responses_not_decoded():
-    rows = [(0.0, "1", 0x7E8, False, 8, bytes([0x03, 0x7F, 0x01, 0x12, 0, 0, 0, 0]), 1),   # negative response
-            (0.1, "1", 0x7E8, False, 8, bytes([0x10, 0x14, 0x49, 0x02, 1, 2, 3, 4]), 2),   # ISO-TP first frame
-            (0.2, "1", 0x7E8, False, 8, bytes([0x02, 0x41, 0x0C, 0, 0, 0, 0, 0]), 3),      # rpm without B: too short
-            (0.3, "1", 0x7E9, False, 8, bytes([0x04, 0x41, 0x0C, 0x1A, 0xF8, 0, 0, 0]), 4)]  # 1726 rpm
+    rows = [(0.0, "1", 0x7E8, False, False, 8, bytes([0x03, 0x7F, 0x01, 0x12, 0, 0, 0, 0]), 1),   # negative response
+            (0.1, "1", 0x7E8, False, False, 8, bytes([0x10, 0x14, 0x49, 0x02, 1, 2, 3, 4]), 2),   # ISO-TP first frame
+            (0.2, "1", 0x7E8, False, False, 8, bytes([0x02, 0x41, 0x0C, 0, 0, 0, 0, 0]), 3),      # rpm without B: too short
+            (0.3, "1", 0x7E9, False, False, 8, bytes([0x04, 0x41, 0x0C, 0x1A, 0xF8, 0, 0, 0]), 4)]  # 1726 rpm
     res = decode(pl.DataFrame(rows, schema=FRAMES, orient="row"), [])
     assert res.signals["signal"].to_list() == ["EngineSpeed"]
     assert res.signals["value"].to_list() == [(0x1A * 256 + 0xF8) / 4]

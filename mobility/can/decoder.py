@@ -6,8 +6,20 @@ mask computed from cantools' own ``start``/``length``/``byte_order`` (Motorola s
 converted as cantools does: ``8*(start//8) + 7 - start%8`` is the MSB's sequential bit). Then
 sign extension, IEEE float views, and ``raw * scale + offset`` exactly as cantools'
 conversions do, so every value equals ``Message.decode(data, decode_choices=False)``.
-Multiplexed messages and messages longer than 8 bytes (J1939 transport groups such as EC1) go
-through cantools' ``decode`` frame by frame (they are rare).
+Messages longer than 8 bytes (CAN FD messages of up to 64 bytes) are vectorised the same way on a
+(n, length + 8) matrix: each signal is read from the 8-byte word that starts at its first byte
+(little-endian: byte ``start // 8``; Motorola: byte ``msb // 8``); a message with a signal spanning
+more than 8 bytes (an unaligned 64-bit one), multiplexed messages and reassembled J1939 transport
+groups (EC1, which may be shorter than the DBC length) go through cantools' ``decode`` frame by
+frame (they are rare).
+
+CAN FD frames (``is_fd`` in the frames table) are matched by id like classic ones, as cantools
+does (``Database.decode_message`` looks a message up by id only): an FD frame whose id is a
+classic DBC message (``Message.is_fd`` False, no ``VFrameFormat`` CAN FD attribute) is decoded from
+its first bytes (the DBC length; cantools' ``allow_excess``), and a classic frame whose id is an FD
+message decodes when it is long enough. Neither is silent: ``stats["fd_mismatch"]`` counts those
+frames per message (``{"frames": n, "fd_frames_on_classic": n, "classic_frames_on_fd": n}`` by
+message name), and `mobility.can.logs` turns them into a warning.
 
 Values: choices (value tables) give the raw numeric value (``decode_choices=False``). For J1939
 messages (a DBC declaring ProtocolType J1939 / VFrameFormat J1939PG or SPN attributes, a match
@@ -125,15 +137,40 @@ def payload_matrix(data: pl.Series, width: int = 8) -> tuple[np.ndarray, np.ndar
     return mat, lengths
 
 
-def _signal_raw(sig, w_le: np.ndarray, w_be: np.ndarray) -> np.ndarray:
-    """Unsigned raw value (uint64) of a signal from the payload words (messages <= 8 bytes)."""
+def _signal_raw(sig, w_le: np.ndarray, w_be: np.ndarray, b0: int = 0) -> np.ndarray:
+    """Unsigned raw value (uint64) of a signal from the payload words: the 8 bytes from byte
+    ``b0`` (0 for messages <= 8 bytes; a long message's signal: its first byte, `_long_windows`)."""
     length = sig.length
     mask = np.uint64((1 << length) - 1) if length < 64 else np.uint64(0xFFFFFFFFFFFFFFFF)
     if sig.byte_order == "little_endian":
-        return (w_le >> np.uint64(sig.start)) & mask
-    msb = 8 * (sig.start // 8) + (7 - sig.start % 8)
+        return (w_le >> np.uint64(sig.start - 8 * b0)) & mask
+    msb = 8 * (sig.start // 8) + (7 - sig.start % 8) - 8 * b0
     shift = 64 - msb - length
     return (w_be >> np.uint64(shift)) & mask
+
+
+def _long_windows(m):
+    """(matrix width, [(signal, first byte)]) of a message longer than 8 bytes whose every signal
+    lies within 8 bytes from its first byte (little-endian: bits ``start`` .. ``start + length - 1``
+    in cantools' numbering, byte = bit // 8; Motorola: sequential bits ``msb`` .. ``msb + length - 1``
+    with ``msb = 8 * (start // 8) + 7 - start % 8``); None otherwise (decoded frame by frame)."""
+    if m.is_multiplexed() or getattr(m, "is_container", False):
+        return None
+    wins = []
+    for sig in m.signals:
+        if sig.is_float and sig.length not in (32, 64):
+            return None
+        if sig.byte_order == "little_endian":
+            first, last = sig.start, sig.start + sig.length - 1
+        else:
+            first = 8 * (sig.start // 8) + 7 - sig.start % 8
+            last = first + sig.length - 1
+        b0 = first // 8
+        if last // 8 - b0 >= 8:
+            return None
+        wins.append((sig, b0))
+    width = max([m.length] + [b0 + 8 for _s, b0 in wins])
+    return width, wins
 
 
 def _scale(sig, raw_u: np.ndarray) -> np.ndarray:
@@ -379,6 +416,8 @@ class Decoder:
         self.n_signals = 0
         self.n_rejects = 0
         self.obd2_stats: dict[str, int] = {}
+        self.fd_mismatch: dict[str, dict[str, int]] = {}
+        self._windows: dict[int, tuple | None] = {}
 
     # -- matching ---------------------------------------------------------------------------
     def _msg_of(self, keys: np.ndarray) -> np.ndarray:
@@ -407,7 +446,8 @@ class Decoder:
             frames = frames.with_row_index("line_no", offset=self.n_frames).with_columns(pl.col("line_no").cast(pl.Int64))
         if "source_file" not in frames.columns:
             frames = frames.with_columns(pl.lit(source or "", pl.String).alias("source_file"))
-        frames = frames.select(*_FRAME_COLS, pl.col("source_file").cast(pl.String))
+        is_fd = pl.col("is_fd").cast(pl.Boolean) if "is_fd" in frames.columns else pl.lit(None, pl.Boolean).alias("is_fd")
+        frames = frames.select(*_FRAME_COLS, is_fd, pl.col("source_file").cast(pl.String))
         n = frames.height
         self.n_frames += n
         if n == 0:
@@ -470,6 +510,7 @@ class Decoder:
             groups = np.split(order, cuts)
             data = part["data"]
             mat_all, len_all = payload_matrix(data, 8)
+            fd_all = None if is_virtual else part["is_fd"].to_numpy()
             for idx in groups:
                 k = int(pmsg[idx[0]])
                 m = self.cat.msgs[k]
@@ -491,10 +532,19 @@ class Decoder:
                         idx = idx[~short]
                         if idx.size == 0:
                             continue
+                if fd_all is not None:
+                    self._count_fd_mismatch(m, fd_all[idx])
                 n_tp = int(tp[idx].sum()) if tp is not None else 0
                 vectorised = length <= 8 and not m.is_multiplexed() and not getattr(m, "is_container", False)
+                windows = None if vectorised or is_virtual else self._windows_of(m)
                 if vectorised:
                     self._vectorised(m, mat_all[idx], idx + offset, na_rule, rows)
+                    self.decoded_frames += idx.size - n_tp
+                elif windows is not None:  # a long (CAN FD) message: each signal from its own 8-byte word
+                    width, wins = windows
+                    mat, _ = payload_matrix(data.gather(idx), width)
+                    mat[:, length:] = 0  # cantools decodes the DBC length's bytes only
+                    self._vectorised_long(m, mat, wins, idx + offset, na_rule, rows)
                     self.decoded_frames += idx.size - n_tp
                 else:
                     sub = part[idx].with_columns(tp_virtual=pl.lit(is_virtual))
@@ -547,6 +597,44 @@ class Decoder:
             na = J.not_available(raw, sig.length) if (na_rule and not sig.is_float) else None
             rows.add(rows_idx, vals, na, name or m.name, sig.name, sig.unit or None)
 
+    def _count_fd_mismatch(self, m, is_fd: np.ndarray) -> None:
+        """Count the frames of ``m`` whose format (``is_fd``; None = not known) is not the DBC
+        message's (``Message.is_fd``): decoded by id all the same (module doc)."""
+        if is_fd.dtype == object:  # nulls: a frames table without is_fd
+            return
+        if m.is_fd:
+            n, key = int((~is_fd).sum()), "classic_frames_on_fd"
+        else:
+            n, key = int(is_fd.sum()), "fd_frames_on_classic"
+        if n:
+            d = self.fd_mismatch.setdefault(m.name, {"frames": 0, "fd_frames_on_classic": 0, "classic_frames_on_fd": 0})
+            d["frames"] += n
+            d[key] += n
+
+    def _windows_of(self, m):
+        """(matrix width, [(signal, first byte)]) for the vectorised decode of a message longer
+        than 8 bytes, None when it must go frame by frame (multiplexed, a container, a signal over
+        more than 8 bytes). Cached per message."""
+        key = id(m)
+        if key not in self._windows:
+            self._windows[key] = _long_windows(m)
+        return self._windows[key]
+
+    @staticmethod
+    def _vectorised_long(m, mat: np.ndarray, wins, rows_idx: np.ndarray, na_rule: bool, rows: _Rows):
+        """`_vectorised` for a message longer than 8 bytes: each signal from the 8-byte word at its
+        first byte (``mat`` is (n, width) with width >= first byte + 8 for every signal)."""
+        words: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for sig, b0 in wins:
+            if b0 not in words:
+                w = np.ascontiguousarray(mat[:, b0:b0 + 8])
+                words[b0] = (w.view("<u8").ravel(), w.view(">u8").ravel().astype(np.uint64))
+            w_le, w_be = words[b0]
+            raw = _signal_raw(sig, w_le, w_be, b0)
+            vals = _scale(sig, raw)
+            na = J.not_available(raw, sig.length) if (na_rule and not sig.is_float) else None
+            rows.add(rows_idx, vals, na, m.name, sig.name, sig.unit or None)
+
     def _undecoded_rejects(self, bad: pl.DataFrame) -> pl.DataFrame:
         ids = bad.select("frame_id", "is_extended").unique()
         keys = ids.with_columns(
@@ -584,6 +672,7 @@ class Decoder:
         stats["n_transport_frames"] = int(self.tp_frames)
         stats["coverage"] = (self.decoded_frames + self.tp_frames) / self.n_frames
         stats["messages"] = dict(self.match_kinds)
+        stats["fd_mismatch"] = {k: dict(v) for k, v in self.fd_mismatch.items()}
         stats["signals"] = int(self.n_signals)
         stats["rejects"] = int(self.n_rejects)
         return stats

@@ -281,6 +281,8 @@ class LogStream:
         dec = self.decoder.finish()
         if self.gnss_decoder is not None:
             dec = merge_decode_stats(dec, self.gnss_decoder.finish())
+        if dec.get("fd_mismatch"):
+            self.stats.setdefault("warnings", []).append(fd_mismatch_warning(dec["fd_mismatch"]))
         self.stats["decode"] = {k: v for k, v in dec.items() if isinstance(v, int | float | str)}
         self.stats["decode_detail"] = dec
         self.rejects = pl.concat(self._rejects, how="diagonal_relaxed").select(
@@ -300,8 +302,9 @@ class DecodedLogs:
     signal, each in time order; empty when a ``write_signals`` writer took them). ``rejects``:
     REJECTS rows of the readers (FD/remote/error frames, bad lines), of the decoder (short frames,
     unknown multiplexer values) and of undecoded frames. ``stats``: ``files``, ``n_frames``,
-    ``per_file`` (each file's reader stats, scalars only), ``decode`` (the decoder's scalar stats)
-    and ``n_signals``. ``start_utc``: the first file's header start time that has one
+    ``per_file`` (each file's reader stats, scalars only), ``decode`` (the decoder's scalar stats),
+    ``n_signals`` and, when there is something to say, ``warnings`` (CAN FD frames decoded by a
+    classic DBC message or the reverse, `fd_mismatch_warning`). ``start_utc``: the first file's header start time that has one
     (MF4/BLF/TRC/ASC), else None. ``index``: the `SignalIndex` (model inputs, GNSS pairs)."""
 
     signals: pl.DataFrame
@@ -346,6 +349,12 @@ def merge_decode_stats(a: dict, b: dict) -> dict:
     st = dict(a)
     for k in ("n_frames", "n_decoded_frames", "n_transport_frames", "signals", "rejects"):
         st[k] = int(a.get(k, 0) or 0) + int(b.get(k, 0) or 0)
+    fdm = {k: dict(v) for k, v in (a.get("fd_mismatch") or {}).items()}
+    for name, d in (b.get("fd_mismatch") or {}).items():
+        have = fdm.setdefault(name, dict.fromkeys(d, 0))
+        for key, v in d.items():
+            have[key] = have.get(key, 0) + v
+    st["fd_mismatch"] = fdm
     for k in ("frames_per_id", "undecoded_ids", "messages"):
         m = dict(a.get(k) or {})
         for key, v in (b.get(k) or {}).items():
@@ -354,6 +363,19 @@ def merge_decode_stats(a: dict, b: dict) -> dict:
     n = st["n_frames"]
     st["coverage"] = (st["n_decoded_frames"] + st["n_transport_frames"]) / n if n else None
     return st
+
+
+def fd_mismatch_warning(mismatch: dict) -> str:
+    """The warning sentence of the decoder's ``fd_mismatch`` stats: frames decoded by a DBC message
+    of the other CAN format (decoded by id, as cantools does)."""
+    parts = []
+    for name, d in sorted(mismatch.items()):
+        if d.get("fd_frames_on_classic"):
+            parts.append(f"{d['fd_frames_on_classic']} CAN FD frames by classic message {name}")
+        if d.get("classic_frames_on_fd"):
+            parts.append(f"{d['classic_frames_on_fd']} classic frames by CAN FD message {name}")
+    return ("frames decoded by a DBC message of the other CAN format (matched by id, as cantools does; "
+            "check that the DBC is this bus's): " + ", ".join(parts))
 
 
 def undecoded_rejects(frames: pl.DataFrame, dec_stats: dict) -> pl.DataFrame:

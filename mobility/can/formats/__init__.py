@@ -9,7 +9,8 @@ polars DataFrame), never as one Python object per frame in the hot path:
   vectorised polars regex/string operations (chunked: `iter_frames` streams a multi-GB file in
   bounded memory, ``chunk_bytes`` of text at a time).
 * BLF: a lean container/object walker (zlib containers, LOBJ headers) that records object offsets
-  only, then gathers all CAN_MESSAGE/CAN_MESSAGE2 fields with numpy (python-can's struct layouts).
+  only, then gathers all CAN_MESSAGE/CAN_MESSAGE2 and CAN_FD_MESSAGE/CAN_FD_MESSAGE_64 fields with
+  numpy (python-can's struct layouts).
 * MF4 (CANedge "bus logging"): asammdf column access per channel group, in record chunks.
 * TRC: python-can's `TRCReader` (TRC files are small PCAN-View exports).
 
@@ -17,8 +18,9 @@ Frames table (`FRAMES` schema): ``t_log_s`` Float64 (logger seconds as stored in
 TRC and MF4 store offsets from the header start time, which goes to ``stats["start_time_utc"]``;
 candump and CSV store absolute epoch seconds), ``channel`` String (python-can's channel: ASC/BLF
 channel numbers minus one as python-can gives them, MF4 ``BusChannel``, candump interface name),
-``frame_id`` UInt32 (11- or 29-bit id, without flag bits), ``is_extended`` Boolean, ``dlc`` UInt8
-(number of data bytes actually present), ``data`` Binary (the data bytes), ``line_no`` Int64 (text
+``frame_id`` UInt32 (11- or 29-bit id, without flag bits), ``is_extended`` Boolean, ``is_fd``
+Boolean (a CAN FD frame), ``dlc`` UInt8 (number of data bytes actually present: 0-64, not the DLC
+code), ``data`` Binary (the data bytes), ``line_no`` Int64 (text
 line number, 1-based; BLF object index; MF4 record index within its channel group; TRC message
 index).
 
@@ -28,7 +30,16 @@ time zone in the file); None for candump/CSV (their timestamps are already epoch
 ``stats["t0_epoch_s"]`` (BLF, TRC): the epoch seconds python-can adds to the stored offsets.
 ``stats["n_frames"]``: the number of frames.
 
-CAN FD frames, remote frames and error frames are not data for the model: they go to the rejects
+CAN FD data frames are frames (``is_fd`` True, up to 64 data bytes) in every format that can hold
+them, as python-can's readers give them: ASC ``CANFD`` lines (one of data length 0 is a remote
+frame, as python-can reads it), BLF objects 100 CAN_FD_MESSAGE and 101 CAN_FD_MESSAGE_64 (``is_fd``
+is the object's EDL flag: an FD object may carry a classic frame), MF4 ``CAN_DataFrame`` with
+``EDL`` = 1, candump ``id##<flags><data>``, python-can CSV (which has no FD column: a frame of more
+than 8 bytes is FD, a shorter one reads as classic), TRC ``FD``/``FB``/``FE``/``BI`` records (via
+python-can). A CAN FD frame of a length none of 0-8, 12, 16, 20, 24, 32, 48, 64 (candump, CSV) or of
+over 64 (BLF, ASC) is a reject (``R_FD_LENGTH``).
+
+Remote frames and error frames (classic or FD) are not data for the model: they go to the rejects
 table (schema `mobility.schemas.REJECTS`) with a reason. ``stats["messages"]`` = frames + those
 rejects, which equals the number of messages python-can's reader yields for the same file.
 """
@@ -42,7 +53,7 @@ import polars as pl
 from mobility.can.formats.base import (
     FRAMES,
     R_ERROR,
-    R_FD,
+    R_FD_LENGTH,
     R_REMOTE,
     CanFormat,
     CanLog,
@@ -57,7 +68,7 @@ from mobility.can.formats.gz import is_gzip, read_head
 from mobility.can.formats.registry import REGISTRY
 from mobility.errors import InputError
 
-__all__ = ["FORMATS", "FRAMES", "R_ERROR", "R_FD", "R_REMOTE", "REGISTRY", "CanFormat", "CanLog",
+__all__ = ["FORMATS", "FRAMES", "R_ERROR", "R_FD_LENGTH", "R_REMOTE", "REGISTRY", "CanFormat", "CanLog",
            "iter_frames", "read_frames", "sniff_can"]
 
 FORMATS = tuple(f.name for f in REGISTRY)

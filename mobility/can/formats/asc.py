@@ -1,5 +1,8 @@
 """Vector ASC (CANalyzer/CANoe text log): a header (``date``, ``base hex|dec``, ``begin triggerblock``)
-and frame lines ``0.012345 1  123x  Rx   d 8 00 11 22 ...``. Times are offsets from the ``date`` line
+and frame lines ``0.012345 1  123x  Rx   d 8 00 11 22 ...``; CAN FD frames are ``CANFD`` lines
+(``0.012345 CANFD 1 Rx 123x [name] <brs> <esi> <dlc> <data length> <bytes> ...``: frames with
+``is_fd`` True, as python-can reads every ``CANFD`` line; one of data length 0 is a remote frame,
+as python-can has it). Times are offsets from the ``date`` line
 (the recording PC's local time, no time zone in the file: ``start_time_utc`` as written); channels
 are the file's channel numbers minus one (as python-can gives them). Decimal-base files (rare) are
 read by python-can's ``ASCReader``."""
@@ -16,7 +19,7 @@ from mobility.can.formats.base import (
     BODY,
     NO,
     R_ERROR,
-    R_FD,
+    R_FD_LENGTH,
     R_REMOTE,
     SIGNATURE,
     Chunk,
@@ -26,7 +29,7 @@ from mobility.can.formats.base import (
 )
 from mobility.can.formats.gz import read_head
 from mobility.can.formats.pythoncan import iter_python_can
-from mobility.can.formats.text import iter_text, numbered, split_rejects
+from mobility.can.formats.text import MARK, iter_text, numbered, split_marked, split_rejects
 
 _RE_ASC_HDR = re.compile(rb"^(date\s+\w+\s|base\s+(hex|dec)\b|begin\s+triggerblock\b|(no\s+)?internal\s+events\s+logged)", re.I)
 _RE_ASC_FRAME = re.compile(rb"^\s*\d+\.\d+\s+(\d+\s+(\w+\s+(Tx|Rx)|ErrorFrame)|CANFD)", re.I)
@@ -59,6 +62,11 @@ _ASC_MSG_RE = r"(?i)^\s*\d+\.\d+\s+(\d+\s+(\w+\s+(Tx|Rx)|ErrorFrame)|CANFD)"
 _ASC_REMOTE_RE = r"(?i)^\s*\d+\.\d+\s+\d+\s+\w+\s+(tx|rx)\s+r\b"
 _ASC_ERR_RE = r"(?i)^\s*\d+\.\d+\s+\d+\s+errorframe"
 _ASC_FD_RE = r"(?i)^\s*\d+\.\d+\s+canfd\s"
+#: a CANFD data line: time, channel, id, x, [symbolic name], BRS, ESI, DLC (hex), data length, bytes
+_ASC_FD_DATA_RE = (
+    r"(?i)^\s*(\d+\.\d+)\s+canfd\s+(\d+)\s+(?:rx|tx)\s+([0-9A-F]+)(x?)\s+(?:\S*[^\s0-9]\S*\s+)?[01]\s+[01]"
+    r"\s+[0-9A-F]{1,2}\s+(\d+)((?:\s+[0-9A-F]{2}\b)*)"
+)
 
 
 def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
@@ -73,7 +81,7 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
     reason = (
         pl.when(pl.col("line").str.contains(_ASC_FD_RE) & pl.col("line").str.contains(r"(?i)\berrorframe\b"))
         .then(pl.lit(R_ERROR))
-        .when(pl.col("line").str.contains(_ASC_FD_RE)).then(pl.lit(R_FD))
+        .when(pl.col("line").str.contains(_ASC_FD_RE)).then(pl.lit(MARK))  # CANFD data lines: `_fd_lines`
         .when(pl.col("line").str.contains(_ASC_ERR_RE)).then(pl.lit(R_ERROR))
         .when(pl.col("line").str.contains(_ASC_REMOTE_RE)).then(pl.lit(R_REMOTE))
         .when(pl.col("ts").is_null()).then(pl.lit("unparsed ASC frame line"))
@@ -81,17 +89,45 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
         .then(pl.lit("truncated frame (fewer data bytes than DLC)"))
         .otherwise(None)
     )
-    good, rej = split_rejects(g, reason, source)
-    frames = good.select(
+    good, rej, fd = split_marked(g, reason, source)
+    frames = _frames(good, False)
+    if fd.height:  # CANFD lines: their own layout
+        fd_frames, fd_rej = _fd_lines(fd.select("line", "line_no"), source)
+        frames = pl.concat([frames, fd_frames]).sort("line_no")
+        rej = pl.concat([rej, fd_rej]).sort("line_no")
+    return frames, rej
+
+
+def _frames(good: pl.DataFrame, is_fd: bool) -> pl.DataFrame:
+    return good.select(
         t_log_s=pl.col("ts").cast(pl.Float64),
         channel=(pl.col("ch").cast(pl.Int64) - 1).cast(pl.String),
         frame_id=pl.col("idh").str.to_integer(base=16).cast(pl.UInt32),
         is_extended=pl.col("x").str.len_bytes() > 0,
+        is_fd=pl.lit(is_fd),
         dlc=pl.col("nbytes").cast(pl.UInt8),
         data=pl.col("hexs").str.slice(0, 2 * pl.col("nbytes")).str.decode("hex"),
         line_no=pl.col("line_no"),
     )
-    return frames, rej
+
+
+def _fd_lines(fd: pl.DataFrame, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """Frames and rejects of ``CANFD`` data lines (``line``, ``line_no``): the data length field
+    says how many bytes follow (python-can's ``ASCReader`` reads the same fields)."""
+    g = fd.with_columns(pl.col("line").str.extract_groups(_ASC_FD_DATA_RE).alias("g")).unnest("g")
+    g = g.rename({"1": "ts", "2": "ch", "3": "idh", "4": "x", "5": "lens", "6": "bytes"})
+    g = g.with_columns(nbytes=pl.col("lens").cast(pl.Int64, strict=False),
+                       hexs=pl.col("bytes").str.replace_all(r"\s+", ""))
+    reason = (
+        pl.when(pl.col("ts").is_null()).then(pl.lit("unparsed ASC CANFD line"))
+        .when(pl.col("nbytes") == 0).then(pl.lit(R_REMOTE))
+        .when(pl.col("nbytes") > 64).then(pl.lit(R_FD_LENGTH))
+        .when(pl.col("hexs").str.len_bytes() < 2 * pl.col("nbytes"))
+        .then(pl.lit("truncated frame (fewer data bytes than its data length)"))
+        .otherwise(None)
+    )
+    good, rej = split_rejects(g, reason, source)
+    return _frames(good, True), rej
 
 
 _MONTHS = {"jan": 1, "feb": 2, "mar": 3, "mär": 3, "apr": 4, "may": 5, "mai": 5, "jun": 6, "jul": 7,

@@ -18,13 +18,14 @@ FRAMES = {
     "channel": pl.String,
     "frame_id": pl.UInt32,
     "is_extended": pl.Boolean,
+    "is_fd": pl.Boolean,
     "dlc": pl.UInt8,
     "data": pl.Binary,
     "line_no": pl.Int64,
 }
 
-#: reasons used in the rejects table for frames that are not classic data frames
-R_FD = "CAN FD frame (not decoded)"
+#: reasons used in the rejects table for frames that are not data frames (CAN FD data frames are
+#: frames, ``is_fd`` True)
 R_REMOTE = "remote frame"
 R_ERROR = "error frame"
 #: a container or stream cut short (BLF, MF4, gzip): what could not be read, counted where known
@@ -120,10 +121,10 @@ def finish(frames: pl.DataFrame) -> pl.DataFrame:
 
 
 def log_stats(fmt: str, frames: pl.DataFrame, rejects: pl.DataFrame, start=None) -> dict:
-    """``CanLog.stats`` of a frames and a rejects table; ``messages`` = frames + the FD, remote
-    and error frames among the rejects (= what python-can's reader yields)."""
+    """``CanLog.stats`` of a frames and a rejects table; ``messages`` = frames + the remote and
+    error frames among the rejects (= what python-can's reader yields)."""
     by_reason = dict(rejects.group_by("reason").len().iter_rows()) if rejects.height else {}
-    frame_rejects = sum(v for k, v in by_reason.items() if k in (R_FD, R_REMOTE, R_ERROR))
+    frame_rejects = sum(v for k, v in by_reason.items() if k in (R_REMOTE, R_ERROR))
     st = {
         "format": fmt,
         "n_frames": frames.height,
@@ -144,6 +145,12 @@ def dlc2len(dlc: pl.Expr) -> pl.Expr:
         pl.when(dlc <= 8).then(dlc)
         .otherwise(dlc.replace_strict({9: 12, 10: 16, 11: 20, 12: 24, 13: 32, 14: 48, 15: 64}, default=64))
     )
+
+
+#: the data lengths a CAN FD frame can have (ISO 11898-1: DLC 0-8 as is, 9-15 -> 12..64 bytes)
+FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+#: reject reason of a CAN FD frame whose data length is none of ``FD_LENGTHS``
+R_FD_LENGTH = "bad CAN FD data length (not 0-8, 12, 16, 20, 24, 32, 48 or 64 bytes)"
 
 
 def binary_from_matrix(mat: np.ndarray, lengths: np.ndarray) -> pl.Series:

@@ -1,6 +1,9 @@
 """Vector BLF (binary logging format): a lean container/object walker (zlib containers, LOBJ
 headers) that records object offsets only, then gathers all CAN_MESSAGE/CAN_MESSAGE2 fields with
-numpy (python-can's struct layouts, after Toby Lorenz' vector_blf). Times are offsets from the
+numpy (python-can's struct layouts, after Toby Lorenz' vector_blf), and those of CAN_FD_MESSAGE (100)
+and CAN_FD_MESSAGE_64 (101) objects: frames whose ``is_fd`` is the object's EDL flag (an FD object
+may hold a classic frame), up to 64 data bytes (type 101: a data field shorter than its valid-bytes
+count is padded with zeros, as python-can, CANoe and binlog.dll do). Times are offsets from the
 header's system time (``start_time_utc``; ``t0_epoch_s`` as python-can adds it)."""
 from __future__ import annotations
 
@@ -17,7 +20,7 @@ import polars as pl
 from mobility.can.formats.base import (
     NO,
     R_ERROR,
-    R_FD,
+    R_FD_LENGTH,
     R_REMOTE,
     R_TRUNCATED,
     SIGNATURE,
@@ -204,6 +207,7 @@ def _blf_parse_buffer(buf: bytes, first_index: int, source: str) -> tuple[pl.Dat
             "channel": (chan - 1),
             "frame_id": cid & 0x1FFFFFFF,
             "is_extended": (cid & 0x80000000) > 0,
+            "is_fd": np.zeros(ci.size, bool),
             "dlc": nb.astype(np.uint8),
             "data": binary_from_matrix(mat, nb),
             "line_no": obj_no[ci],
@@ -212,10 +216,64 @@ def _blf_parse_buffer(buf: bytes, first_index: int, source: str) -> tuple[pl.Dat
             sel = np.flatnonzero(remote)
             rejects.append(make_rejects(source, obj_no[ci][sel], [f"BLF object {obj_no[ci][i]} id=0x{int(cid[i]) & 0x1FFFFFFF:X} remote" for i in sel], R_REMOTE))
             frames = frames.filter(pl.Series(~remote))
-    other = {_BLF_ERR_EXT: R_ERROR, _BLF_FD: R_FD, _BLF_FD64: R_FD}
-    for typ, reason in other.items():
-        sel = np.flatnonzero(types_a == typ)
-        if sel.size:
-            rejects.append(make_rejects(source, obj_no[sel], [f"BLF object {obj_no[i]} type {typ} t={t[i]:.6f}" for i in sel], reason))
+    sel = np.flatnonzero(types_a == _BLF_ERR_EXT)
+    if sel.size:
+        rejects.append(make_rejects(source, obj_no[sel], [f"BLF object {obj_no[i]} type {_BLF_ERR_EXT} t={t[i]:.6f}"
+                                                          for i in sel], R_ERROR))
+    fdi = np.flatnonzero((types_a == _BLF_FD) | (types_a == _BLF_FD64))
+    if fdi.size:
+        fd_frames, fd_rej = _fd_objects(a, u, offs_a[fdi], types_a[fdi], body[fdi], t[fdi], obj_no[fdi], source)
+        frames = pl.concat([frames, fd_frames]).sort("line_no") if frames.height else fd_frames
+        rejects.append(fd_rej)
     rej = pl.concat(rejects) if rejects else empty_rejects()
     return frames, rej, used
+
+
+def _fd_objects(a: np.ndarray, u, offs: np.ndarray, types: np.ndarray, body: np.ndarray, t: np.ndarray,
+                obj_no: np.ndarray, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """Frames and rejects of CAN_FD_MESSAGE (``<HBBLLBBB5x64s``: channel, flags, dlc, id, frame
+    length, bit count, FD flags, valid bytes, data) and CAN_FD_MESSAGE_64 objects (``<BBBBLLLLLLLHBBL``:
+    channel, dlc, valid bytes, tx count, id, frame length, flags, 4 bit-timing words, bit count,
+    direction, ext data offset, crc; then the data), python-can's layouts and flags: EDL 0x1 /
+    0x1000 (``is_fd``), remote 0x80 in the flags / 0x10 in the FD flags. ``u(pos, width)``: the
+    little-endian unsigned integers at ``pos``."""
+    n_buf = len(a)
+    is64 = types == _BLF_FD64
+    osize = u(offs + 8, 4).astype(np.int64)
+    hsize = u(offs + 4, 2).astype(np.int64)
+    short = body + np.where(is64, 40, 84) > offs + osize  # the object ends inside its own layout
+    b = np.where(short, offs, body)  # (read from a safe place; those objects are rejects)
+    chan = np.where(is64, a[b], u(b, 2)).astype(np.int64)
+    cid = u(b + 4, 4).astype(np.uint32)
+    flags64 = u(b + 12, 4)
+    remote = np.where(is64, (flags64 & 0x10) > 0, (a[b + 2] & 0x80) > 0)
+    is_fd = np.where(is64, (flags64 & 0x1000) > 0, (a[b + 13] & 0x1) > 0)
+    valid = np.where(is64, a[b + 2], a[b + 14]).astype(np.int64)
+    ext_off = a[b + 35].astype(np.int64)
+    start = np.where(is64, b + 40, b + 20)
+    present = np.where(is64, np.clip(np.minimum(valid, np.where(ext_off > 0, ext_off, osize) - hsize - 40), 0, 64),
+                       np.minimum(valid, 64))
+    cols = np.arange(64)
+    mat = a[np.minimum(start[:, None] + cols[None, :], n_buf - 1)]
+    mat = np.where(cols[None, :] < present[:, None], mat, 0).astype(np.uint8)
+    nb = np.minimum(valid, 64)
+    fid = cid & 0x1FFFFFFF
+    reason = np.full(len(offs), "", dtype=object)
+    reason[remote] = R_REMOTE
+    reason[valid > 64] = R_FD_LENGTH
+    reason[short] = "BLF object shorter than its CAN FD layout"
+    ok = reason == ""
+    frames = pl.DataFrame({
+        "t_log_s": t[ok],
+        "channel": (chan[ok] - 1),
+        "frame_id": fid[ok],
+        "is_extended": (cid[ok] & 0x80000000) > 0,
+        "is_fd": is_fd[ok],
+        "dlc": nb[ok].astype(np.uint8),
+        "data": binary_from_matrix(mat[ok], nb[ok]),
+        "line_no": obj_no[ok],
+    }).with_columns(pl.col("channel").cast(pl.String))
+    bad = np.flatnonzero(~ok)
+    rej = make_rejects(source, obj_no[bad], [f"BLF object {obj_no[i]} type {types[i]} t={t[i]:.6f} id=0x{int(fid[i]):X} "
+                                             f"valid bytes {valid[i]}" for i in bad], list(reason[bad]))
+    return frames, rej

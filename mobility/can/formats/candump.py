@@ -1,5 +1,7 @@
-"""candump ``.log`` (Linux can-utils, ``candump -l``): ``(1436509052.249713) vcan0 44D#0000000000000000``.
-Timestamps are absolute epoch seconds; ``channel`` is the interface name."""
+"""candump ``.log`` (Linux can-utils, ``candump -l``): ``(1436509052.249713) vcan0 44D#0000000000000000``;
+CAN FD frames ``id##<flags><data>`` (one hex digit of flags, BRS 1 / ESI 2, then up to 64 bytes:
+frames with ``is_fd`` True). Timestamps are absolute epoch seconds; ``channel`` is the interface
+name."""
 from __future__ import annotations
 
 import re
@@ -8,8 +10,18 @@ from pathlib import Path
 
 import polars as pl
 
-from mobility.can.formats.base import BODY, NO, R_ERROR, R_FD, R_REMOTE, Chunk, Head, ReadOptions
-from mobility.can.formats.text import iter_text, numbered, split_rejects
+from mobility.can.formats.base import (
+    BODY,
+    FD_LENGTHS,
+    NO,
+    R_ERROR,
+    R_FD_LENGTH,
+    R_REMOTE,
+    Chunk,
+    Head,
+    ReadOptions,
+)
+from mobility.can.formats.text import MARK, iter_text, numbered, split_marked, split_rejects
 
 _RE_CANDUMP = re.compile(rb"^\s*\(\d+(?:\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]{1,8}#")
 
@@ -62,21 +74,48 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
     g = fast.with_columns(is_ext=pl.col("idh").str.len_bytes() > 3, data=pl.col("rest").str.decode("hex", strict=False))
     reason = (
         pl.when(pl.col("ts").is_null() | pl.col("rid").is_null()).then(pl.lit("unparsed candump line"))
-        .when(pl.col("rest").str.starts_with("#")).then(pl.lit(R_FD))
+        .when(pl.col("rest").str.starts_with("#")).then(pl.lit(MARK))  # CAN FD: `_fd_lines`
         .when(pl.col("rest").str.starts_with("R") | pl.col("rest").str.starts_with("r")).then(pl.lit(R_REMOTE))
         .when(pl.col("is_ext") & ((pl.col("rid") & 0x20000000) != 0)).then(pl.lit(R_ERROR))
         .when(pl.col("data").is_null() | (pl.col("data").bin.size() > 8))
         .then(pl.lit("bad data field (not hex, odd digits or more than 8 bytes)"))
         .otherwise(None)
     )
-    good, rej = split_rejects(g, reason, source)
-    frames = good.select(
+    good, rej, fd = split_marked(g, reason, source)
+    frames = _frames(good, False)
+    if fd.height:  # CAN FD lines: their own data field
+        fd_frames, fd_rej = _fd_lines(fd, source)
+        frames = pl.concat([frames, fd_frames]).sort("line_no")
+        rej = pl.concat([rej, fd_rej]).sort("line_no")
+    return frames, rej
+
+
+def _frames(good: pl.DataFrame, is_fd: bool) -> pl.DataFrame:
+    return good.select(
         t_log_s=pl.col("ts"),
         channel=pl.col("channel"),
         frame_id=(pl.col("rid") & 0x1FFFFFFF).cast(pl.UInt32),
         is_extended=pl.col("is_ext"),
+        is_fd=pl.lit(is_fd),
         dlc=pl.col("data").bin.size().cast(pl.UInt8),
         data=pl.col("data"),
         line_no=pl.col("line_no"),
     )
-    return frames, rej
+
+
+def _fd_lines(fd: pl.DataFrame, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """Frames and rejects of CAN FD lines ``id##<flags><data>`` (``rest`` = ``#<flags><data>``): one
+    hex digit of flags, then the data bytes in hex, 0-8, 12, 16, 20, 24, 32, 48 or 64 of them."""
+    g = fd.drop("reason").with_columns(
+        flags_ok=pl.col("rest").str.contains(r"^#[0-9A-Fa-f]"),
+        data=pl.col("rest").str.slice(2).str.decode("hex", strict=False),
+    )
+    reason = (
+        pl.when(pl.col("is_ext") & ((pl.col("rid") & 0x20000000) != 0)).then(pl.lit(R_ERROR))
+        .when(~pl.col("flags_ok") | pl.col("data").is_null())
+        .then(pl.lit("bad CAN FD data field (no flags digit after '##', or data not hex / odd digits)"))
+        .when(~pl.col("data").bin.size().is_in(list(FD_LENGTHS))).then(pl.lit(R_FD_LENGTH))
+        .otherwise(None)
+    )
+    good, rej = split_rejects(g, reason, source)
+    return _frames(good, True), rej

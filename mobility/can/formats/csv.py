@@ -1,5 +1,7 @@
 """python-can CSV (``can.CSVWriter``): header ``timestamp,arbitration_id,extended,remote,error,dlc,data``,
-then one frame per line with the data bytes in base64. Timestamps are absolute epoch seconds."""
+then one frame per line with the data bytes in base64. Timestamps are absolute epoch seconds. The
+file has no CAN FD column: a frame of more than 8 data bytes can only be CAN FD (``is_fd`` True);
+one of 8 or fewer reads as classic (python-can's ``CSVReader`` reads every frame as classic)."""
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -7,7 +9,17 @@ from pathlib import Path
 
 import polars as pl
 
-from mobility.can.formats.base import NO, R_ERROR, R_FD, R_REMOTE, SIGNATURE, Chunk, Head, ReadOptions
+from mobility.can.formats.base import (
+    FD_LENGTHS,
+    NO,
+    R_ERROR,
+    R_FD_LENGTH,
+    R_REMOTE,
+    SIGNATURE,
+    Chunk,
+    Head,
+    ReadOptions,
+)
 from mobility.can.formats.text import iter_text, numbered, split_rejects
 
 _CSV_HEADER = b"timestamp,arbitration_id,extended,remote,error,dlc,data"
@@ -40,7 +52,8 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
         .when(pl.col("err").str.strip_chars() == "1").then(pl.lit(R_ERROR))
         .when(pl.col("rtr").str.strip_chars() == "1").then(pl.lit(R_REMOTE))
         .when(pl.col("data").is_null()).then(pl.lit("bad base64 data"))
-        .when(pl.col("data").bin.size() > 8).then(pl.lit(R_FD))
+        .when((pl.col("data").bin.size() > 8) & ~pl.col("data").bin.size().is_in(list(FD_LENGTHS)))
+        .then(pl.lit(R_FD_LENGTH))
         .otherwise(None)
     )
     good, rej = split_rejects(g, reason, source)
@@ -49,6 +62,7 @@ def parse(lines: pl.DataFrame, line0: int, source: str) -> tuple[pl.DataFrame, p
         channel=pl.lit(None, pl.String),
         frame_id=(pl.col("rid") & 0x1FFFFFFF).cast(pl.UInt32),
         is_extended=pl.col("ext").str.strip_chars() == "1",
+        is_fd=pl.col("data").bin.size() > 8,
         dlc=pl.col("data").bin.size().cast(pl.UInt8),
         data="data",
         line_no="line_no",

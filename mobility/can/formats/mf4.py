@@ -1,5 +1,7 @@
 """ASAM MDF 4 (``.MF4``, e.g. CSS Electronics CANedge "bus logging"): asammdf column access per
-CAN channel group (CAN_DataFrame, CAN_ErrorFrame, CAN_RemoteFrame), in record chunks. Times are
+CAN channel group (CAN_DataFrame, CAN_ErrorFrame, CAN_RemoteFrame), in record chunks. CAN FD data
+frames (``CAN_DataFrame.EDL`` = 1, up to 64 ``DataBytes``) are frames with ``is_fd`` True; without
+an EDL channel, a frame of more than 8 bytes is FD. Times are
 offsets from the header start time (converted to UTC: ``start_time_utc``); ``channel`` is
 ``BusChannel``; ``line_no`` the record index within its channel group."""
 from __future__ import annotations
@@ -15,7 +17,6 @@ import polars as pl
 from mobility.can.formats.base import (
     NO,
     R_ERROR,
-    R_FD,
     R_REMOTE,
     R_TRUNCATED,
     SIGNATURE,
@@ -202,7 +203,8 @@ def _can_groups(mdf) -> Iterator[tuple[int, str, int]]:
 
 def _records(sig, kind: str, gi: int, off: int, source: str) -> tuple[pl.DataFrame, pl.DataFrame]:
     """Frames and rejects of one chunk of records (``sig``: asammdf's Signal of the ``kind`` channel,
-    records from ``off``): error/remote frame groups are all rejects; FD data frames are rejects."""
+    records from ``off``): error/remote frame groups are all rejects; a data frame whose DataLength
+    is beyond its DataBytes is a reject."""
     rec = sig.samples
     n = len(rec)
     fields = rec.dtype.names
@@ -226,14 +228,16 @@ def _records(sig, kind: str, gi: int, off: int, source: str) -> tuple[pl.DataFra
         "channel": pl.Series(ch).cast(pl.String) if ch is not None else pl.Series([None] * n, dtype=pl.String),
         "frame_id": ids & 0x1FFFFFFF,
         "is_extended": ide,
+        "is_fd": fd,
         "dlc": np.minimum(dl, 255).astype(np.uint8),
         "data": binary_from_matrix(mat, dl),
         "line_no": idx,
     })
     rej = empty_rejects()
-    if fd.any():
-        sel = np.flatnonzero(fd)
+    over = dl > mat.shape[1]
+    if over.any():
+        sel = np.flatnonzero(over)
         raw = [f"group {gi} record {idx[i]} t={t[i]:.6f} id=0x{int(ids[i]) & 0x1FFFFFFF:X} len={dl[i]}" for i in sel]
-        rej = make_rejects(source, idx[sel], raw, R_FD)
-        frames = frames.filter(pl.Series(~fd))
+        rej = make_rejects(source, idx[sel], raw, f"DataLength beyond the {mat.shape[1]} stored DataBytes")
+        frames = frames.filter(pl.Series(~over))
     return frames, rej

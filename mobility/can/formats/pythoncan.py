@@ -1,5 +1,6 @@
 """python-can's readers as a fallback (PEAK TRC; ASC with decimal ids): its messages converted to
-the frames table, FD/remote/error frames to rejects."""
+the frames table (CAN FD data frames too, ``is_fd`` as python-can gives it), remote and error
+frames to rejects."""
 from __future__ import annotations
 
 import io
@@ -8,7 +9,7 @@ from pathlib import Path
 
 import polars as pl
 
-from mobility.can.formats.base import FRAMES, R_ERROR, R_FD, R_REMOTE, Chunk, make_rejects
+from mobility.can.formats.base import FRAMES, R_ERROR, R_REMOTE, Chunk, make_rejects
 from mobility.can.formats.gz import open_log
 from mobility.errors import InputError
 
@@ -41,15 +42,16 @@ def iter_python_can(path: Path, fmt: str, source: str) -> Iterator[Chunk]:
     cols = {k: [] for k in FRAMES}
     rej_no, rej_raw, rej_reason = [], [], []
     for i, m in enumerate(msgs):
-        if m.is_error_frame or m.is_remote_frame or m.is_fd:
+        if m.is_error_frame or m.is_remote_frame:
             rej_no.append(i)
             rej_raw.append(str(m))
-            rej_reason.append(R_ERROR if m.is_error_frame else R_REMOTE if m.is_remote_frame else R_FD)
+            rej_reason.append(R_ERROR if m.is_error_frame else R_REMOTE)
             continue
         cols["t_log_s"].append(m.timestamp - t0)
         cols["channel"].append(None if m.channel is None else str(m.channel))
         cols["frame_id"].append(m.arbitration_id)
         cols["is_extended"].append(m.is_extended_id)
+        cols["is_fd"].append(bool(m.is_fd))
         cols["dlc"].append(len(m.data))
         cols["data"].append(bytes(m.data))
         cols["line_no"].append(i)

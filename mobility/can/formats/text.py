@@ -45,6 +45,25 @@ def split_rejects(g: pl.DataFrame, reason: pl.Expr, source: str) -> tuple[pl.Dat
     return g.filter(pl.col("reason").is_null()), rej
 
 
+#: a ``reason`` that is not a reject: `split_marked` hands those rows back whole (CAN FD lines,
+#: parsed with their own layout)
+MARK = "\x00second-layout"
+
+
+def split_marked(g: pl.DataFrame, reason: pl.Expr, source: str) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
+    """`split_rejects` with a third table: the rows whose reason is ``MARK``, whole (every column of
+    ``g``), for the parser to read with a second layout; they are not among the rejects. The split
+    of the marked rows runs on the rejected rows only (few in a classic log)."""
+    g = g.with_columns(reason=reason)
+    bad = g.filter(pl.col("reason").is_not_null())
+    marked = bad.filter(pl.col("reason") == MARK)
+    if marked.height:
+        bad = bad.filter(pl.col("reason") != MARK)
+    rej = bad.select(
+        source_file=pl.lit(source), line_no="line_no", raw=pl.col("line").str.slice(0, 200), reason="reason")
+    return g.filter(pl.col("reason").is_null()), rej, marked
+
+
 def text_chunks(path: Path, chunk_bytes: int, notes: dict | None = None) -> Iterator[tuple[bytes, int]]:
     """(chunk, first line number) pieces of a text file, cut at line ends. A truncated gzip stream
     ends the text where it is cut; ``notes["truncated"]`` then says so and ``notes["next_line"]``
