@@ -25,6 +25,7 @@ fails before publishing leaves the previous good state current, whole.
     lake.write(table, v, m, df)                  replace the mission's rows of one table, visible at once
     lake.write(table, v, m, df, version=run_id)  stage (invisible) rows of that version
     lake.write_chunks(table, v, m, chunks, schema[, version=...])  the same, streamed (bounded memory)
+    lake.write_read(table, v, m, df[, version=...])  write, and the rows as read() gives them back
     lake.read(table, v, m)                       the current rows (FileNotFoundError if none)
     lake.read(table, v, m, version=run_id)       that version's staged rows, else the current ones
     lake.publish(v, m, run_id)                   make the staged tables of run_id current at once
@@ -198,13 +199,21 @@ class Lake:
         columns of those names already in ``df`` are replaced. Empty frames are written with their
         schema, so a re-run that yields no rows clears the old ones.
         """
+        return self.write_read(table, vehicle_id, mission_id, df, version=version)[0]
+
+    def write_read(self, table: str, vehicle_id: str, mission_id: str, df: pl.DataFrame, *,
+                   version: str | None = None) -> tuple[str, pl.DataFrame | None]:
+        """:meth:`write`, also returning the rows as :meth:`read` of that version gives them back
+        right after (from the frame handed to Delta: storage casts, the table's column types, the
+        contract dtypes restored), so a caller that reads its own write in the same process need not
+        open the table again; ``None`` for a frame long enough to be written in slices."""
         check_table(table)
         check_id(vehicle_id, "vehicle_id")
         check_id(mission_id, "mission_id")
         if df.height > WRITE_SLICE_ROWS:  # a long table (can_inputs of a long mission): in slices,
             # so the id columns, the storage casts and the Arrow copy exist for one slice at a time
             slices = (df.slice(i, WRITE_SLICE_ROWS) for i in range(0, df.height, WRITE_SLICE_ROWS))
-            return self.write_chunks(table, vehicle_id, mission_id, slices, dict(df.schema), version=version)
+            return self.write_chunks(table, vehicle_id, mission_id, slices, dict(df.schema), version=version), None
         publish_now = version is None
         version = new_version() if publish_now else check_version(version)
         out = _with_ids(df, vehicle_id, mission_id).with_columns(
@@ -212,10 +221,13 @@ class Lake:
         cols = list(df.columns)
         if not publish_now:  # the marker first: rows of a version without marker or publish are orphans
             self._write_marker(version, table, vehicle_id, mission_id, out.height, cols)
-        self._append(table, out)
+        data = self._append(table, out)
         if publish_now:
             self._publish_rows([(table, vehicle_id, mission_id, version, "published", cols)])
-        return self.uri(table)
+        own = _own_columns(cols)  # what read() selects: the ids, then the columns this version wrote
+        rows = data.select(*ID_COLUMNS, *[c for c in (own if own is not None else data.columns)
+                                          if c in data.columns and c not in (*ID_COLUMNS, VERSION_COL)])
+        return self.uri(table), _restore(rows, table)
 
     def write_chunks(self, table: str, vehicle_id: str, mission_id: str, chunks, schema: dict, *,
                      version: str | None = None) -> str:
@@ -234,19 +246,21 @@ class Lake:
         tagged = _with_ids(pl.DataFrame(schema=schema), vehicle_id, mission_id).with_columns(
             pl.lit(version, dtype=pl.String).alias(VERSION_COL))
         target, evolve = _conform_to_table(tagged, dt, table)
-        target_schema = target.schema
-        counter = {"rows": 0}
+        # The text columns that repeat (the ids, the version, Categorical ones) go to delta-rs as
+        # Arrow dictionary arrays: Delta stores them as strings (Parquet dictionary pages, as
+        # before), but no string is copied per row on the way (can_signals: 2.3 M rows per hour
+        # of a mission, ~0.2 s of CPU saved per hour)
+        consts = {"vehicle_id": vehicle_id, "mission_id": mission_id, VERSION_COL: version}
+        dict_cols = set(consts) | {k for k, t in schema.items() if _is_categorical(t) and k not in consts}
+        dict_cols = {k for k in dict_cols if target.schema.get(k) == pl.String}
+        text = pa.dictionary(pa.uint32(), pa.large_string())
+        arrow_schema = pa.schema([pa.field(k, text) if k in dict_cols else f.remove_metadata()
+                                  for k, f in zip(target.columns, target.to_arrow().schema)])
 
         def batches():
             for c in chunks:
-                out = _with_ids(c, vehicle_id, mission_id).with_columns(
-                    pl.lit(version, dtype=pl.String).alias(VERSION_COL))
-                out = out.select([pl.col(k).cast(t) if k in out.columns else pl.lit(None, dtype=t).alias(k)
-                                  for k, t in target_schema.items()])
-                counter["rows"] += out.height
-                yield from out.to_arrow().to_batches()
+                yield from _arrow_chunk(c, arrow_schema, target.schema, consts, dict_cols).to_batches()
 
-        arrow_schema = target.to_arrow().schema
         cols = list(schema)
         if not publish_now:
             self._write_marker(version, table, vehicle_id, mission_id, -1, cols)
@@ -258,7 +272,9 @@ class Lake:
             self._publish_rows([(table, vehicle_id, mission_id, version, "published", cols)])
         return self.uri(table)
 
-    def _append(self, table: str, out: pl.DataFrame) -> None:
+    def _append(self, table: str, out: pl.DataFrame) -> pl.DataFrame:
+        """Append ``out`` to the table (retrying commit conflicts); returns the frame written (cast
+        to the table's schema)."""
         from deltalake import write_deltalake
         from deltalake.exceptions import CommitFailedError, DeltaError
 
@@ -270,7 +286,7 @@ class Lake:
                 write_deltalake(dt if dt is not None else self.uri(table), data.to_arrow(), mode="append",
                                 schema_mode="merge" if evolve else None,
                                 storage_options=None if dt is not None else (self.storage_options or None))
-                return
+                return data
             except (CommitFailedError, DeltaError) as e:  # e.g. two writers creating the table at once
                 last = e
                 time.sleep(0.01 * (attempt + 1))
@@ -283,6 +299,15 @@ class Lake:
         with self.fs.open(f"{d}/{table}.{v}.{m}.json", "w") as f:
             f.write(json.dumps({"table": table, "vehicle_id": v, "mission_id": m, "rows": rows,
                                 "columns": _own_columns(columns), "written_at_us": _now_us()}))
+
+    def _marker(self, version: str, table: str, v: str, m: str) -> dict | None:
+        """The staging marker of (table, mission) under ``version`` (None: that table not staged)."""
+        try:
+            with self.fs.open(f"{self.root}/{STAGING}/{version}/{table}.{v}.{m}.json", "r") as f:
+                mk = json.loads(f.read())
+        except (FileNotFoundError, ValueError):
+            return None
+        return mk if (mk.get("table"), mk.get("vehicle_id"), mk.get("mission_id")) == (table, v, m) else None
 
     def _markers(self, version: str) -> list[dict]:
         d = f"{self.root}/{STAGING}/{check_version(version)}"
@@ -429,10 +454,10 @@ class Lake:
         check_id(vehicle_id, "vehicle_id")
         check_id(mission_id, "mission_id")
         ver, cols = None, None
-        if version is not None:
-            marks = self._staged_columns(vehicle_id, mission_id, check_version(version))
-            if table in marks:
-                ver, cols = version, marks[table]
+        if version is not None:  # the one marker of this (table, mission), not the version's whole list
+            mk = self._marker(check_version(version), table, vehicle_id, mission_id)
+            if mk is not None:
+                ver, cols = version, mk.get("columns")
         if ver is None:
             ver, cols = self._current_entry(table, vehicle_id, mission_id)
         dt = self._delta(table) if ver is not None else None
@@ -649,6 +674,37 @@ def _with_ids(df: pl.DataFrame, v: str, m: str) -> pl.DataFrame:
     ids = pl.DataFrame([pl.Series("vehicle_id", [v], dtype=pl.String).new_from_index(0, n),
                         pl.Series("mission_id", [m], dtype=pl.String).new_from_index(0, n)])
     return pl.concat([ids, body], how="horizontal") if body.width else ids
+
+
+def _is_categorical(dt: pl.DataType) -> bool:
+    return (dt.base_type() if hasattr(dt, "base_type") else dt) in (pl.Categorical, pl.Enum)
+
+
+def _arrow_chunk(c: pl.DataFrame, arrow_schema, target: dict, consts: dict, dict_cols: set):
+    """One chunk of :meth:`Lake.write_chunks` as an Arrow table of ``arrow_schema``: the constant
+    columns (ids, version) as dictionary arrays of one value, ``dict_cols`` as dictionary arrays,
+    the others cast to their storage dtype (``target``); columns the chunk lacks as nulls."""
+    import numpy as np
+    import pyarrow as pa
+
+    n = c.height
+    zeros = None
+    arrays = []
+    for f in arrow_schema:
+        k = f.name
+        if k in consts:
+            if zeros is None:
+                zeros = pa.array(np.zeros(n, dtype=np.uint32))
+            arrays.append(pa.DictionaryArray.from_arrays(zeros, pa.array([consts[k]], pa.large_string())))
+        elif k not in c.columns:
+            arrays.append(pa.nulls(n, type=f.type))
+        elif k in dict_cols:
+            s = c[k] if _is_categorical(c.schema[k]) else c[k].cast(pl.String).cast(pl.Categorical)
+            arrays.append(s.to_arrow().cast(f.type))
+        else:
+            s = c[k] if c.schema[k] == target[k] else c[k].cast(target[k])
+            arrays.append(s.to_arrow().cast(f.type))
+    return pa.Table.from_arrays(arrays, schema=arrow_schema)
 
 
 def _storage_dtype(dt: pl.DataType) -> pl.DataType:

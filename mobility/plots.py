@@ -88,8 +88,10 @@ def png_bytes(fig, colours: list[str] | None = None) -> bytes:
     import matplotlib.pyplot as plt
     from PIL import Image
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight", pad_inches=0.08)
+    buf = io.BytesIO()  # the intermediate PNG is decoded at once: stored without compression (zlib
+    # was ~15 % of a plot's CPU), the same pixels
+    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight", pad_inches=0.08,
+                pil_kwargs={"compress_level": 0})
     plt.close(fig)
     img = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
     if colours:

@@ -16,7 +16,10 @@ partition key ``<vehicle_id>.<mission_id>``.
   invisible to readers until the run's last asset, ``published``, makes all of them current in
   one commit (``Lake.publish``); reads in the run see the run's own staged tables first
   (``Lake.read(..., version=run_id)``), else the published ones.
-- ``load_input``: the mission's rows, without ``vehicle_id`` / ``mission_id``. A parameter typed as
+- ``load_input``: the mission's rows, without ``vehicle_id`` / ``mission_id``. A table this process
+  wrote in the same run is not read back from Delta: ``Lake.write_read`` returns the rows as a read
+  gives them, kept (for the latest run only) until the run's downstream steps have loaded them; a
+  step in another process (multiprocess executor, the UI's default) reads the lake. A parameter typed as
   a record class with ``from_dict`` (``mobility.clock.Alignment``) gets that record, made from the
   table's one row: what crosses asset boundaries is typed.
 """
@@ -95,6 +98,23 @@ class ChunkWriter:
         return self._written
 
 
+# (run_id, table, vehicle_id, mission_id) -> the rows as Lake.read returns them, written by this
+# process in that run; only the latest run's are kept (a few small tables: the long ones are
+# written in slices and read back from the lake)
+_WRITTEN: dict[tuple[str, str, str, str], pl.DataFrame] = {}
+
+
+def _keep(run_id: str | None, table: str, v: str, m: str, rows: pl.DataFrame | None) -> None:
+    if run_id is None:
+        return
+    for k in [k for k in _WRITTEN if k[0] != run_id]:
+        del _WRITTEN[k]
+    if rows is None:
+        _WRITTEN.pop((run_id, table, v, m), None)
+    else:
+        _WRITTEN[(run_id, table, v, m)] = rows
+
+
 class LakeIOManager(dg.ConfigurableIOManager):
     """Per-mission tables in the lake at ``root`` (``MOBILITY_LAKE``), one table per asset."""
 
@@ -114,13 +134,18 @@ class LakeIOManager(dg.ConfigurableIOManager):
             raise TypeError(f"{context.asset_key.to_user_string()}: the lake stores polars DataFrames, "
                             f"got {type(obj).__name__}")
         table, v, m = _table_and_ids(context)
-        path = self.lake().write(table, v, m, obj, version=_run_id(context))
+        run_id = _run_id(context)
+        path, rows = self.lake().write_read(table, v, m, obj, version=run_id)
+        _keep(run_id, table, v, m, rows)
         context.add_output_metadata({"path": dg.MetadataValue.path(path),
                                      "dagster/row_count": dg.MetadataValue.int(obj.height)})
 
     def load_input(self, context: dg.InputContext):
         table, v, m = _table_and_ids(context)
-        df = self.lake().read(table, v, m, version=_run_id(context))
+        run_id = _run_id(context)
+        df = _WRITTEN.get((run_id, table, v, m)) if run_id is not None else None
+        if df is None:
+            df = self.lake().read(table, v, m, version=run_id)
         df = df.drop([c for c in ID_COLUMNS if c in df.columns])
         typ = getattr(context.dagster_type, "typing_type", None)
         if isinstance(typ, type) and typ is not pl.DataFrame and hasattr(typ, "from_dict"):
