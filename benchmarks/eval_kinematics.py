@@ -19,6 +19,15 @@ seconds (true speed > 0.3 m/s):
 
 Also the floor of the inertia term: the RMSE of m(1+γ)·a·V when a is the central difference of the
 *true* 1 Hz speed (no receiver noise at all): what 1 Hz sampling alone cannot resolve.
+
+``--by-term``: where the error of the average positive power comes from, per mission (signed, %):
+``err_signed`` the error itself; ``with_true_<term>`` the error once that term alone is replaced by
+the simulator's true per-second term (a term whose replacement removes the error is its cause);
+``floor`` the error of the true power with its inertia term recomputed from the central difference
+of the *true* 1 Hz speed (what any estimator that gives a per-second plug-in value at 1 Hz misses
+when the vehicle's acceleration varies within seconds); ``mask`` the error from counting the
+pipeline's moving seconds (``power_1hz.valid`` and the frames' ``moving``) instead of the true
+speed > 0.3 m/s.
 Prints one table per receiver group (max and mean over missions and seeds) and per mission.
 """
 from __future__ import annotations
@@ -111,6 +120,32 @@ def metrics(power: pl.DataFrame, truth: pl.DataFrame, summary: pl.DataFrame) -> 
     return out
 
 
+TERMS = ("p_mr_kw", "p_grade_kw", "p_inertia_kw", "p_drag_kw")
+
+
+def by_term(power: pl.DataFrame, frames: pl.DataFrame, truth: pl.DataFrame, vehicle_id: str) -> dict:
+    """The error of the average positive power broken down by term and cause (module docstring)."""
+    j = power.join(truth, on="utc", suffix="_t", how="inner").filter(pl.col("speed_mps") > 0.3)
+    P = j["p_mobility_kw"].fill_null(0.0).to_numpy()
+    b = float(np.clip(j["p_mobility_kw_t"].to_numpy(), 0, None).mean())
+
+    def err(x):
+        return 100.0 * (float(np.clip(x, 0, None).mean()) - b) / b
+
+    out = {"err_signed": err(P)}
+    for t in TERMS:
+        out["with_true_" + t[2:-3]] = err(P - j[t].fill_null(0.0).to_numpy() + j[t + "_t"].to_numpy())
+    veh = load_vehicle("stryker-icv" if vehicle_id.startswith("stryker") else "equinox-2005")
+    v = truth["speed_mps"].to_numpy()
+    pf = truth["p_mobility_kw"].to_numpy() - truth["p_inertia_kw"].to_numpy() \
+        + veh.mass_kg * (1 + truth["gamma"].to_numpy()) / 1000.0 * np.gradient(v) * v
+    mv = v > 0.3
+    out["floor"] = 100.0 * (float(np.clip(pf[mv], 0, None).mean()) - b) / b
+    m = power.join(frames.select("utc", "moving"), on="utc").filter(pl.col("valid") & pl.col("moving").fill_null(False))
+    out["mask"] = 100.0 * (float(m["p_mobility_kw"].clip(0, None).mean()) - b) / b
+    return out
+
+
 def inertia_floor(truth: pl.DataFrame, vehicle_id: str) -> float:
     veh = load_vehicle("stryker-icv" if vehicle_id.startswith("stryker") else "equinox-2005")
     v = truth["speed_mps"].to_numpy()
@@ -164,6 +199,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, nargs="*", default=[101, 202])
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--workdir", default="/tmp/eval-kinematics")
+    ap.add_argument("--by-term", action="store_true",
+                    help="also break the error of the average positive power down by term and cause")
     ap.add_argument("--long-seconds", type=int, default=0,
                     help="also time the smoother on one synthetic mission this long (e.g. 86400)")
     a = ap.parse_args(argv)
@@ -186,6 +223,8 @@ def main(argv=None) -> int:
             for kin in VARIANTS:
                 frames, power, aggs, cpu = run(md, kin)
                 r = metrics(power, truth, aggs["mission_summary"])
+                if a.by_term:
+                    r.update(by_term(power, frames, truth, v))
                 rows.append({"seed": seed, "vehicle": v, "mission": m, "group": group_of(v, m), "kinematics": kin,
                              **r, **cpu, "inertia_floor": inertia_floor(truth, v)})
             print(f"  seed {seed} {v}/{m} done", file=sys.stderr, flush=True)
@@ -225,6 +264,15 @@ def main(argv=None) -> int:
                     (pl.col("err_1s") * 100).round(1).alias("err1s_%"), (pl.col("coverage_1s") * 100).round(1).alias("cov1s_%"),
                     pl.col("e_pos").round(3), pl.col("e_pos_sigma").round(3), pl.col("e_pos_true").round(3), pl.col("e_pos_true_1s").round(3),
                     pl.col("frames_s").round(2), pl.col("power_aggs_s").round(2)))
+    if a.by_term:
+        print("\n## Error of the average positive power by term and cause (signed %, mean over seeds; --by-term)\n")
+        cols = ["err_signed", *("with_true_" + t[2:-3] for t in TERMS), "floor", "mask"]
+        print("| receiver | missions | kinematics | " + " | ".join(cols) + " |")
+        print("|---|---|---|" + "---:|" * len(cols))
+        bt = df.with_columns(pl.col("mission").str.replace(r"-(garmin|trimble)$", "").str.replace(r"-\d.*$", "")
+                             .alias("kind"))
+        for (g, kind, kin), s in bt.group_by("group", "kind", "kinematics", maintain_order=True):
+            print(f"| {GROUPS[g]} | {kind} | {kin} | " + " | ".join(f"{s[c].mean():+.1f}" for c in cols) + " |")
     cpu = df.group_by("kinematics").agg(pl.col("frames_s").sum(), pl.col("power_aggs_s").sum())
     print("\nCPU seconds over all missions:", cpu.to_dicts())
     return 0
