@@ -24,12 +24,10 @@ DBC_FILES = sorted(CT.glob("*.dbc"))
 def _frames_for(db, n_per_msg: int, seed: int) -> pl.DataFrame:
     rng = np.random.default_rng(seed)
     rows = []
-    for m in db.messages:
-        if m.length > 8:
-            continue
+    for m in db.messages:  # CAN FD messages too (foobar.dbc's CanFd: 64 bytes, ExtendedCAN_FD)
         for i in range(n_per_msg):
             data = bytes(rng.integers(0, 256, m.length, dtype=np.uint8))
-            rows.append((i * 0.01, "0", m.frame_id, bool(m.is_extended_frame), False, m.length, data, len(rows)))
+            rows.append((i * 0.01, "0", m.frame_id, bool(m.is_extended_frame), bool(m.is_fd), m.length, data, len(rows)))
     return pl.DataFrame(rows, schema=FRAMES, orient="row")
 
 

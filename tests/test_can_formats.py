@@ -312,3 +312,21 @@ def test_candump_fd_lines_and_their_bad_forms(tmp_path):
     assert why[5] == "bad CAN FD data length (not 0-8, 12, 16, 20, 24, 32, 48 or 64 bytes)"
     assert why[6] == "error frame"
     assert len(why) == 4
+
+
+def test_blf_fd_object_shorter_than_its_layout_is_a_reject(tmp_path):
+    """A CAN_FD_MESSAGE whose object size ends inside its 84-byte layout (a damaged file) is a
+    reject saying so, not bytes read from the next object; the classic frame before it is kept."""
+    p = tmp_path / "fd.blf"
+    w = can.BLFWriter(str(p), compression_level=0)  # uncompressed container: objects editable in place
+    w.on_message_received(can.Message(timestamp=1.0, arbitration_id=0x123, data=bytes(range(8)), channel=0))
+    w.on_message_received(can.Message(timestamp=2.0, arbitration_id=0x124, data=bytes(range(64)), is_fd=True, channel=0))
+    w.stop()
+    assert [m.is_fd for m in can.LogReader(str(p))] == [False, True]
+    blob = bytearray(p.read_bytes())
+    at = next(i for i in range(len(blob) - 16) if blob[i:i + 4] == b"LOBJ" and blob[i + 12] == 100)
+    blob[at + 8:at + 12] = (16 + 16 + 40).to_bytes(4, "little")  # object size: cuts the layout at 40 of 84 bytes
+    p.write_bytes(bytes(blob))
+    res = read_frames(p)
+    assert res.frames["frame_id"].to_list() == [0x123]
+    assert "BLF object shorter than its CAN FD layout" in res.rejects["reason"].to_list()

@@ -723,7 +723,8 @@ def decode(frames: pl.DataFrame, dbcs: Iterable = (), *, obd2: bool = True, j193
     order - sort by t_log_s if you need one time line; grouping keeps the decode fast and the
     Parquet row groups small), stats (n_frames, frames_per_id,
     n_decoded_frames, undecoded_ids {hex id: frames}, coverage = decoded share of frames, TP and
-    OBD-II counts, match kinds per message) and rejects (frames whose DLC is shorter than the
+    OBD-II counts, match kinds per message, fd_mismatch: frames decoded by a DBC message of the
+    other CAN format, per message) and rejects (frames whose DLC is shorter than the
     DBC message's, multiplexer values not in the DBC, ...).
     """
     dec = Decoder(dbcs, obd2=obd2, j1939=j1939)
