@@ -29,6 +29,7 @@ from assets.common import (
 )
 from mobility import pipeline
 from mobility.fixes import fix_expr, no_fix_sentence
+from mobility.markdown import markdown_table
 from mobility.plots import exceedance_png, md_image, mission_title, power_png, route_png
 from resources import LakeResource, LandingResource
 from resources.io_manager import WrittenTable
@@ -90,12 +91,35 @@ def _log_warnings(context, warnings) -> None:
         context.log.warning(w)
 
 
+@dg.asset(partitions_def=missions_partitions, group_name=GROUP, kinds={"toml"})
+@one_sentence_errors
+def mission_input(context: dg.AssetExecutionContext, landing: LandingResource):
+    """The mission's folder as the run reads it: its files (kind, size) and its mission.toml
+    (vehicle, type, site, date). The run's first step: a missing or bad mission.toml, an unknown
+    vehicle or a refused file (special, dangling or outside link, unreadable) fails here, once, with
+    its one sentence, and the steps reading the mission (gps, can and all after them) are skipped.
+    Stores nothing (the ``missions`` table is the registry of raw files)."""
+    v, m = ids(context)
+    mi = landing.mission_input(v, m)
+    cfg, files = mi.config, sorted(mi.mission.files, key=lambda f: f.path)
+    return dg.MaterializeResult(metadata={
+        "vehicle": dg.MetadataValue.text(cfg.vehicle_ref),
+        "vehicle_type": dg.MetadataValue.text(str(getattr(cfg.vehicle, "vehicle_type", ""))),
+        "site": dg.MetadataValue.text(cfg.site or ""),
+        "date": dg.MetadataValue.text(cfg.date.isoformat() if cfg.date else ""),
+        "n_files": dg.MetadataValue.int(len(files)),
+        "input_mb": dg.MetadataValue.float(round(sum(f.bytes for f in files) / 1e6, 3)),
+        "files": dg.MetadataValue.md(markdown_table(["file", "kind", "bytes"],
+                                                    [(f.path, f.kind, f.bytes) for f in files[:200]])),
+    })
+
+
 GPS_TABLES = ("gps_fixes", "rejects_nmea", "gps_meta")
 
 
 @dg.multi_asset(**_step_kw("gps", GPS_TABLES, mission_check_spec(
     "has_valid_fix", "gps_fixes", "the mission has at least one fix usable for power (mobility.fixes: GGA "
-    "quality 1-5, not status V)")))
+    "quality 1-5, not status V)"), deps=[mission_input]))
 @one_sentence_errors
 def gps(context: dg.AssetExecutionContext, landing: LandingResource):
     """Read the mission's NMEA 0183 logs (or the GNSS on its CAN bus): receiver epochs, the lines
@@ -128,7 +152,7 @@ def gps(context: dg.AssetExecutionContext, landing: LandingResource):
 CAN_TABLES = ("can_signals", "can_inputs", "can_meta", "rejects_can")
 
 
-@dg.multi_asset(**_step_kw("can", CAN_TABLES))
+@dg.multi_asset(**_step_kw("can", CAN_TABLES, deps=[mission_input]))
 @one_sentence_errors
 def can(context: dg.AssetExecutionContext, landing: LandingResource, lake: LakeResource):
     """Read and decode the mission's CAN logs (all empty for a mission without CAN)."""
@@ -258,4 +282,4 @@ def published(context: dg.AssetExecutionContext, lake: LakeResource):
                                           "tables": dg.MetadataValue.json(out["tables"])})
 
 
-MISSION_ASSETS = [gps, can, rejects, frames, power_1hz, mission_aggregates, missions, published]
+MISSION_ASSETS = [mission_input, gps, can, rejects, frames, power_1hz, mission_aggregates, missions, published]

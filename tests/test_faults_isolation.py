@@ -222,8 +222,8 @@ def test_failed_run_in_dagster_records_the_mission_row(tmp_path, faults, straigh
 
 def test_an_input_error_fails_its_step_as_one_sentence_without_a_stack(tmp_path, straight_mission):
     """What the UI prints of a failed step: the error's message and, when it has any, its frames
-    (all Dagster's for a dg.Failure). Bad input is the sentence naming the file, no frames, no
-    cause; its traceback is in the debug log. A bug keeps its stack, and the interpreter's
+    (all Dagster's for a dg.Failure). Bad input is the sentence naming the file, once (not in each
+    step that reads mission.toml), no frames, no cause; its traceback is in the debug log. A bug keeps its stack, and the interpreter's
     traceback limit is what it was."""
     import sys
     import traceback
@@ -242,8 +242,10 @@ def test_an_input_error_fails_its_step_as_one_sentence_without_a_stack(tmp_path,
             partition_key="veh.bad", instance=instance, raise_on_error=False)
         debug = [e.message for e in instance.all_logs(res.run_id) if e.level == 10 and "Traceback" in (e.message or "")]
     assert hasattr(sys, "tracebacklimit") == had
+    # once: the mission_input step reads the folder and mission.toml first; the steps after it
+    # (gps and can both read the mission) are skipped, not failed with the same sentence
+    assert [e.step_key for e in res.all_events if e.is_step_failure] == ["mission_input"]
     fails = [e.event_specific_data for e in res.all_events if e.is_step_failure]
-    assert fails
     for f in fails:
         (line,) = f.error.message.strip().splitlines()
         assert line == f"assets.common.MissionFailed: {dd / 'mission.toml'}: unknown vehicle 'no-such-car'" + \
