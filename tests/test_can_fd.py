@@ -169,7 +169,7 @@ def test_mismatch_is_a_warning_of_the_can_command(tmp_path, fd_db):
     res = decode_logs([log], load_dbcs([fd_db]))
     assert res.stats["warnings"] == [
         "frames decoded by a DBC message of the other CAN format (matched by id, as cantools does; check that "
-        f"the DBC is this bus's): {N} CAN FD frames by classic message C8"]
+        f"the DBC is this bus's): {N} CAN FD frame(s) by classic message C8"]
     out = subprocess.run([sys.executable, "-m", "pipelines.cli", "can", str(log), "--dbc", str(fd_db), "-o",
                           str(tmp_path / "s.parquet")], capture_output=True, text=True, cwd=ROOT, check=True)
     assert "warning: frames decoded by a DBC message of the other CAN format" in out.stderr

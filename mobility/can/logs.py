@@ -208,7 +208,7 @@ class LogStream:
                 key, okey = a.at(k), b.at(k)
                 if key.len() == 0:
                     continue
-                dup = int(key.is_in(okey).sum())
+                dup = int(key.is_in(okey.implode()).sum())
                 if dup and dup >= 0.5 * min(key.len(), okey.len()):
                     about = "" if k == 1 else "about "
                     raise InputError(self.paths[i], f"{about}{dup * k} of its {about}{key.len() * k} distinct CAN frames "
@@ -371,9 +371,9 @@ def fd_mismatch_warning(mismatch: dict) -> str:
     parts = []
     for name, d in sorted(mismatch.items()):
         if d.get("fd_frames_on_classic"):
-            parts.append(f"{d['fd_frames_on_classic']} CAN FD frames by classic message {name}")
+            parts.append(f"{d['fd_frames_on_classic']} CAN FD frame(s) by classic message {name}")
         if d.get("classic_frames_on_fd"):
-            parts.append(f"{d['classic_frames_on_fd']} classic frames by CAN FD message {name}")
+            parts.append(f"{d['classic_frames_on_fd']} classic frame(s) by CAN FD message {name}")
     return ("frames decoded by a DBC message of the other CAN format (matched by id, as cantools does; "
             "check that the DBC is this bus's): " + ", ".join(parts))
 
