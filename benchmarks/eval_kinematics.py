@@ -5,10 +5,12 @@ truth (issue 16).
 
 For each seed: ``mobility simulate``'s sample fleet (mobility.simulate.build_sample_fleet, the
 truth written beside the landing folder), then every mission with a truth through the pipeline's
-stages (mobility.pipeline: the functions the Dagster assets call) three times (``VARIANTS``): the
+stages (mobility.pipeline: the functions the Dagster assets call) four times (``VARIANTS``): the
 thesis' filters throughout (``kinematics = "thesis"``, ``grade_method = "thesis"``: issue 16's
 "before"), the thesis' kinematics with issue 12's motion grade (the default grade with
-``kinematics = "thesis"``), and the smoother, in one process. Per mission, over the moving
+``kinematics = "thesis"``), the smoother (the default), and the smoother told the receiver's
+velocity filter (``speed_window_s`` of the simulated receiver: Garmin 18 2 s, Trimble 132 1 s), in
+one process. Per mission, over the moving
 seconds (true speed > 0.3 m/s):
 
 * error of the average positive power: |mean max(P,0) − mean max(P_true,0)| / mean max(P_true,0)
@@ -63,12 +65,26 @@ VARIANTS = {
     "thesis": {"kinematics": "thesis", "grade_method": "thesis"},
     "thesis+motion-grade": {"kinematics": "thesis", "grade_method": "motion"},
     "smoother": {"kinematics": "smoother", "grade_method": "motion"},
+    # the smoother told the receiver's velocity filter (mission.toml speed_window_s), here the simulated
+    # receiver's own (mobility.simulate.receivers: speed_window_s of the profile that wrote the log)
+    "smoother+window": {"kinematics": "smoother", "grade_method": "motion", "speed_window_s": "receiver"},
 }
+
+
+def receiver_window_s(path: Path) -> float:
+    """The velocity filter of the simulated receiver that wrote the mission's NMEA log."""
+    from mobility.simulate.receivers import PROFILES
+
+    names = [p.stem for p in path.glob("*.nmea") if p.stem in PROFILES]
+    return float(PROFILES[names[0]].speed_window_s) if names else 0.0
 
 
 def run(path: Path, variant: str):
     mission, cfg = pipeline.register(path)
-    cfg = dataclasses.replace(cfg, **VARIANTS[variant])
+    var = dict(VARIANTS[variant])
+    if var.get("speed_window_s") == "receiver":
+        var["speed_window_s"] = receiver_window_s(path)
+    cfg = dataclasses.replace(cfg, **var)
     t0 = time.process_time()
     gps = pipeline.stage_gps(mission, cfg)
     can = pipeline.stage_can(mission, cfg)

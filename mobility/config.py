@@ -29,6 +29,7 @@ GPS_LAG_SOURCES = ("config", "default", "auto")
 KINEMATICS = ("smoother", "thesis")
 DEFAULT_KINEMATICS = "smoother"
 RECEIVER_PROFILES = ("autonomous", "dgps", "rtk")  # mobility.kinematics.PROFILES
+SPEED_WINDOWS_S = (0.0, 1.0, 2.0)  # mobility.kinematics.SPEED_WINDOWS_S
 DEFAULT_UNCERTAINTY_DRAWS = 200
 GRADE_METHODS = ("motion", "thesis")
 CAN_KEYS = ("dbc", "engine_speed_rpm", "engine_torque", "wheel_speed_rpm", "wheel_speed", "vehicle_speed",
@@ -45,7 +46,7 @@ KNOWN_KEYS = {
     "vehicle", "site", "date", "gps_lag_s", "elevation_filter_s", "ci_kpa", "motion_resistance",
     "hdop_max", "drawbar_n", "drawbar_angle_deg", "atmosphere", "can", "step", "soil", "min_sats", "allow_no_checksum",
     "gap_split_s", "duty_bins_kw", "notes", "description", "kinematics", "receiver", "uncertainty_draws",
-    "grade_method", "grade_window_m", "max_grade", "gps",
+    "speed_window_s", "grade_method", "grade_window_m", "max_grade", "gps",
 }
 
 
@@ -110,6 +111,7 @@ class MissionConfig:
     step: str = "thesis"
     kinematics: str = DEFAULT_KINEMATICS
     receiver: str | None = None  # a receiver noise profile; None = by the GGA fix quality
+    speed_window_s: float = 0.0  # the receiver's velocity filter: SOG = mean over this window (0, 1, 2 s)
     uncertainty_draws: int = DEFAULT_UNCERTAINTY_DRAWS
     allow_no_checksum: bool = False
     gap_split_s: float = 5.0
@@ -151,6 +153,7 @@ MISSION_RANGES = {
     "drawbar_angle_deg": Range(-90.0, 90.0, "deg"),
     "gap_split_s": Range(0.0, 86400.0, "s", lo_open=True),
     "uncertainty_draws": Range(0, 10000, "draws", integer=True),
+    "speed_window_s": Range(0.0, 2.0, "s"),  # and one of SPEED_WINDOWS_S
     "grade_window_m": Range(5.0, 5000.0, "m"),  # mobility.grade: the fit needs 10 m of road at least
     "max_grade": Range(0.0, 10.0, "", lo_open=True),  # rise / run; 1.0 = 45°
     "atmosphere.pressure_kpa": Range(1.0, 200.0, "kPa"),
@@ -205,6 +208,9 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
     if receiver is not None:
         one_of(src, "receiver", receiver, RECEIVER_PROFILES)
     draws = _float(src, d, "uncertainty_draws", D["uncertainty_draws"])
+    window = _float(src, d, "speed_window_s", D["speed_window_s"])
+    if window not in SPEED_WINDOWS_S:
+        raise InputError(src, f"'speed_window_s' must be one of {SPEED_WINDOWS_S} (seconds), got {window!r}")
     soil = d.get("soil", D["soil"])
     if soil not in SOILS:
         raise InputError(src, f"'soil' must be {SOILS_TEXT}, got {soil!r}")
@@ -255,6 +261,7 @@ def parse_mission(d: dict[str, Any], src: str = "mission.toml") -> MissionConfig
         kinematics=kin,
         receiver=receiver,
         uncertainty_draws=draws,
+        speed_window_s=float(window),
         allow_no_checksum=allow,
         gap_split_s=_float(src, d, "gap_split_s", D["gap_split_s"]),
         grade_method=grade_method,

@@ -843,7 +843,8 @@ def smoothed_kinematics(g: SecondGrid, speeds: GpsSpeeds, speed_source: np.ndarr
     """Speed, acceleration, dh/dt, grade and their variances from :mod:`mobility.kinematics` (the
     mission.toml ``kinematics = "smoother"`` default): SOG (lag-corrected inside the smoother),
     the speed from positions where SOG is missing, the height; the speed spikes' SOG is left out.
-    The receiver's noise prior is ``cfg.receiver`` or the epochs' most common GGA fix quality."""
+    The receiver's noise prior is ``cfg.receiver`` or the epochs' most common GGA fix quality; its
+    velocity filter ``cfg.speed_window_s`` (SOG as the mean over that window, 0 = instantaneous)."""
     from mobility import kinematics as K
 
     src = np.asarray(speed_source, dtype=object)
@@ -852,7 +853,8 @@ def smoothed_kinematics(g: SecondGrid, speeds: GpsSpeeds, speed_source: np.ndarr
                         alignment.gps_lag_s, exclude=spikes)
     fq = epochs["fix_quality"].cast(pl.Float64).fill_null(np.nan).to_numpy() if "fix_quality" in epochs.columns else None
     lag_sd = max(K.LAG_SD_FLOOR_S, float(alignment.gps_lag_stderr_s or 0.0))
-    return K.smooth_kinematics(inp, K.profile_for(fq, cfg.receiver), lag_sd_s=lag_sd)
+    return K.smooth_kinematics(inp, K.profile_for(fq, cfg.receiver), lag_sd_s=lag_sd,
+                               speed_window_s=cfg.speed_window_s)
 
 
 def kin_info(kin) -> dict:

@@ -27,6 +27,13 @@ Channels (t in s on the UTC-second grid; Δ = 1 s):
   Noise σ_v per epoch = ``sigma_v`` × the epoch's HDOP / the mission's median HDOP (≥ 1) when the
   receiver's DOP moves, or the receiver's own speed accuracy where the fixes carry one
   (``speed_accuracy_mps``, e.g. CANedge SpeedAccuracy, u-blox sAcc).
+* **speed, with the receiver's velocity filter** (mission.toml ``speed_window_s`` = 1 or 2 s,
+  stated, not fitted): state [d, v, a], d the distance of the last second
+  (:func:`singer_distance_model`); SOG at UTC t is the mean of the speed over the window centred
+  at t − L, for 2 s (d_j + d_{j+1})/2 at node j = round(t − L), for 1 s d_{j+1} at j = floor(t − L)
+  (a measurement of two neighbouring nodes, which keeps the precision block tridiagonal). Read as
+  instantaneous, a 2-s mean makes the vehicle look smoother than it is and its acceleration band
+  too narrow (benchmarks/README.md).
 * **height** — state [H, θ]: H the *measured* height (true height + the receiver's slow height
   error, a random walk of ``q_drift`` m²/s) and θ the road grade (dh/ds), a random walk in
   distance (``q_grade`` per m travelled): H_{k+1} = H_k + Δs_k·θ_k + w, θ_{k+1} = θ_k + w_θ, with
@@ -111,15 +118,20 @@ class ChainPosterior:
     chol: np.ndarray
     loglik: float
     d: int
+    full_mean: np.ndarray | None = None  # the whole state's means when ``mean`` keeps only ``sub``
+    sub: tuple[int, ...] | None = None  # the state components kept in ``mean``/``cov`` (None: all)
 
     def draws(self, n_draws: int, rng: np.random.Generator) -> np.ndarray:
-        """``n_draws`` joint posterior draws, shape (n_draws, N, d): mean + U⁻¹z, z ~ N(0, I)."""
-        N, d = self.mean.shape
+        """``n_draws`` joint posterior draws, shape (n_draws, N, d): mean + U⁻¹z, z ~ N(0, I)
+        (of the kept components ``sub`` only, if set)."""
+        fm = self.mean if self.full_mean is None else self.full_mean
+        N, d = fm.shape
         z = rng.standard_normal((N * d, n_draws))
         x, info = dtbtrs(self.chol, z, uplo="U")
         if info != 0:
             raise np.linalg.LinAlgError(f"dtbtrs failed ({info})")
-        return self.mean[None] + x.T.reshape(n_draws, N, d)
+        out = fm[None] + x.T.reshape(n_draws, N, d)
+        return out if self.sub is None else out[:, :, list(self.sub)]
 
 
 def _inv_sym(A: np.ndarray) -> np.ndarray:
@@ -143,15 +155,18 @@ def _logdet_sym(A: np.ndarray) -> np.ndarray:
 
 def chain_posterior(F: np.ndarray, Q: np.ndarray, link: np.ndarray, m0: np.ndarray, P0: np.ndarray,
                     node: np.ndarray, H: np.ndarray, y: np.ndarray, r: np.ndarray,
-                    want_cov: bool = True) -> ChainPosterior:
+                    want_cov: bool = True, H_next: np.ndarray | None = None) -> ChainPosterior:
     """Fixed-interval smoother of a linear-Gaussian chain, as one banded solve.
 
     Nodes k = 0..N−1 with state x_k ∈ R^d. ``link[k]`` (bool, N−1): x_{k+1} = F[k]·x_k + w,
     w ~ N(0, Q[k]); where not linked, node k+1 starts a new chain with prior N(m0[k+1], P0[k+1])
     (node 0 always does). Measurements i: y_i = H_i·x_{node_i} + e_i, e_i ~ N(0, r_i).
     Shapes: F, Q (N−1, d, d); m0 (N, d); P0 (N, d, d) (only start nodes are read); node (M,) int;
-    H (M, d); y, r (M,). Returns the posterior means, marginal covariances (if ``want_cov``), the
-    Cholesky factor and the log marginal likelihood log p(y)."""
+    H (M, d); y, r (M,). ``H_next`` (M, d), optional: measurements that also see the next node,
+    y_i = H_i·x_{node_i} + H_next_i·x_{node_i+1} + e_i (a box average over a window that spans two
+    nodes); a row with a non-zero ``H_next`` needs ``link[node_i]``. Such measurements keep the
+    precision block tridiagonal. Returns the posterior means, marginal covariances (if
+    ``want_cov``), the Cholesky factor and the log marginal likelihood log p(y)."""
     N, d = m0.shape
     link = np.asarray(link, bool)
     start = np.ones(N, bool)
@@ -172,6 +187,16 @@ def chain_posterior(F: np.ndarray, Q: np.ndarray, link: np.ndarray, m0: np.ndarr
     HH = H[:, :, None] * H[:, None, :] / r[:, None, None]
     np.add.at(D, node, HH)
     np.add.at(eta, node, H * (y / r)[:, None])
+    two = None
+    if H_next is not None:
+        two = np.flatnonzero(np.any(H_next != 0.0, axis=1))
+        if two.size:
+            if N < 2 or (node[two] >= N - 1).any() or not link[node[two]].all():
+                raise ValueError("a two-node measurement needs its node linked to the next")
+            H2, n2, r2 = H_next[two], node[two], r[two]
+            np.add.at(D, n2 + 1, H2[:, :, None] * H2[:, None, :] / r2[:, None, None])
+            np.add.at(eta, n2 + 1, H2 * (y[two] / r2)[:, None])
+            np.add.at(B, n2, H2[:, :, None] * H[two][:, None, :] / r2[:, None, None])
     # LAPACK upper band storage: ab[u + i - j, j] = A[i, j] (i <= j), u = 2d - 1
     u = 2 * d - 1
     ab = np.zeros((u + 1, N * d))
@@ -186,6 +211,8 @@ def chain_posterior(F: np.ndarray, Q: np.ndarray, link: np.ndarray, m0: np.ndarr
     x = cho_solve_banded((U, False), eta.ravel()).reshape(N, d)
     # log p(y) = -J(x̂)/2 - m/2 log 2π - Σ log r/2 - log|P0|/2 - Σ log|Q|/2 - log|Λ|/2
     res = y - np.einsum("ij,ij->i", H, x[node])
+    if two is not None and two.size:
+        res[two] -= np.einsum("ij,ij->i", H_next[two], x[node[two] + 1])
     J = float(np.sum(res * res / r))
     dx0 = x[start] - m0[start]
     J += float(np.einsum("ki,kij,kj->", dx0, P0i, dx0))
@@ -253,6 +280,33 @@ def singer_model(sigma_a: float, tau_a: float, dt: float = 1.0) -> tuple[np.ndar
     q12 = q / b ** 2 * (u1 - u2 / 2.0)
     q22 = q * u2 / (2.0 * b)
     return F, np.array([[q11, q12], [q12, q22]])
+
+
+def singer_distance_model(sigma_a: float, tau_a: float, dt: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The Singer model with the distance travelled over the last step: state [d, v, a], d_k the
+    integral of v over (t_{k-1}, t_k] (what a receiver's velocity filter averages). (F, Q), 3×3:
+    the exact discretisation of [s, v, a] (ds = v dt, dv = a dt, da = −a/τ dt + √(2σ²/τ) dW) by
+    Van Loan's matrix exponential, s restarted at 0 each step, so d_{k+1} = F₀₁·v_k + F₀₂·a_k + w."""
+    from scipy.linalg import expm
+
+    b = 1.0 / tau_a
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -b]])
+    Lq = np.zeros((3, 3))
+    Lq[2, 2] = 2.0 * sigma_a ** 2 * b
+    M = np.zeros((6, 6))
+    M[:3, :3] = -A
+    M[:3, 3:] = Lq
+    M[3:, 3:] = A.T
+    E = expm(M * dt)
+    F = E[3:, 3:].T
+    Q = F @ E[:3, 3:]
+    Q = 0.5 * (Q + Q.T)
+    F3 = F.copy()
+    F3[:, 0] = 0.0  # d does not carry over: it is the integral over the step only
+    return F3, Q
+
+
+SPEED_WINDOWS_S = (0.0, 1.0, 2.0)  # receiver velocity filters the speed channel models (box means, centred)
 
 
 def grade_model(ds: np.ndarray, dt: np.ndarray, q_drift: float, q_grade: float) -> tuple[np.ndarray, np.ndarray]:
@@ -334,6 +388,63 @@ def _speed_measurements(inp: _Inputs, sigma_v: float):
     return (np.concatenate(nodes), np.concatenate(Hs), np.concatenate(ys), np.concatenate(rs))
 
 
+def _window_measurements(inp: _Inputs, sigma_v: float, window_s: float):
+    """(node, H, H_next, y, r) of the speed channel with a receiver velocity filter (state [d, v, a],
+    :func:`singer_distance_model`): SOG at UTC t is the receiver's mean of the speed over
+    ``window_s`` (1 or 2 s) centred at t − L (GPS lag L). 2 s: node j = round(t − L), the mean over
+    (j − 1, j + 1] = (d_j + d_{j+1})/2, plus δ·a_j (δ = t − L − j); 1 s: j = floor(t − L), the mean
+    over (j, j + 1] = d_{j+1}, plus δ·(v_{j+1} − v_j) (δ = t − L − j − ½). At a segment's last node
+    the instantaneous form H = [0, 1, δ]. The speed from positions (a central difference) is the 2-s
+    mean at its own second, not lagged. Noise as :func:`_speed_measurements`."""
+    n = len(inp.t_s)
+    rows = np.arange(n)
+    link = np.zeros(n, bool)
+    if n > 1:
+        link[:-1] = _links(inp)
+    use_sog = np.isfinite(inp.sog) & inp.has_fix & ~inp.exclude
+    tgt = inp.t_s - inp.lag_s
+    sd = sigma_v * inp.scale
+    if inp.speed_acc is not None:
+        sd = np.where(np.isfinite(inp.speed_acc), np.maximum(inp.speed_acc, 1e-3), sd)
+    still = inp.sog <= STILL_MPS
+    sd = np.where(still, np.minimum(sd, 0.5 * sigma_v + 0.01), sd)
+    if window_s == 1.0:
+        j = np.clip(rows + int(np.floor(-inp.lag_s + 1e-9)), 0, n - 1)
+        dt_ = tgt - inp.t_s[j]
+        ok = use_sog & (inp.seg[j] == inp.seg) & (inp.seg >= 0) & (dt_ >= -1e-9) & (dt_ < 1.0 + 1e-9)
+    elif window_s == 2.0:
+        j = np.clip(rows + np.rint(-inp.lag_s).astype(int), 0, n - 1)
+        ok = use_sog & (inp.seg[j] == inp.seg) & (inp.seg >= 0) & (np.abs(inp.t_s[j] - tgt) <= 0.5 + 1e-9)
+    else:
+        raise ValueError(f"speed_window_s must be one of {SPEED_WINDOWS_S}, got {window_s!r}")
+    jj = j[ok]
+    delta = (tgt - inp.t_s[j])[ok]
+    m = int(ok.sum())
+    H, H2 = np.zeros((m, 3)), np.zeros((m, 3))
+    two = link[jj]
+    if window_s == 2.0:
+        H[two, 0], H2[two, 0], H[two, 2] = 0.5, 0.5, delta[two]
+    else:
+        dd = delta[two] - 0.5
+        H[two, 1], H2[two, 0], H2[two, 1] = -dd, 1.0, dd
+    H[~two, 1], H[~two, 2] = 1.0, delta[~two]
+    nodes, Hs, H2s, ys, rs = [jj], [H], [H2], [inp.sog[ok]], [sd[ok] ** 2]
+    pos = ~np.isfinite(inp.sog) & np.isfinite(inp.v_pos) & inp.has_fix & (inp.seg >= 0)
+    if pos.any():
+        k = rows[pos]
+        tw = link[k]
+        Hp, Hp2 = np.zeros((k.size, 3)), np.zeros((k.size, 3))
+        Hp[tw, 0], Hp2[tw, 0] = 0.5, 0.5
+        Hp[~tw, 1] = 1.0
+        nodes.append(k)
+        Hs.append(Hp)
+        H2s.append(Hp2)
+        ys.append(inp.v_pos[pos])
+        rs.append((POS_SPEED_FACTOR * sigma_v * inp.scale[pos]) ** 2)
+    return (np.concatenate(nodes), np.concatenate(Hs), np.concatenate(H2s), np.concatenate(ys),
+            np.concatenate(rs))
+
+
 def _links(inp: _Inputs) -> np.ndarray:
     seg = inp.seg
     return (seg[1:] == seg[:-1]) & (seg[1:] >= 0) & (np.diff(inp.t_s) > 0)
@@ -355,21 +466,50 @@ def _segment_first(x: np.ndarray, seg: np.ndarray) -> np.ndarray:
     return out
 
 
-def _speed_posterior(inp: _Inputs, p: dict, want_cov=True) -> ChainPosterior:
+def _still_steps(inp: _Inputs) -> np.ndarray:
+    """Steps where the receiver says "still" on both sides (lag-shifted): the vehicle is standing."""
     n = len(inp.t_s)
-    F1, Q1 = singer_model(p["sigma_a"], p["tau_a"])
-    link = _links(inp)
-    F = np.broadcast_to(F1, (max(n - 1, 0), 2, 2)).copy()
-    Q = np.broadcast_to(Q1, (max(n - 1, 0), 2, 2)).copy()
-    # steps where the receiver says "still" on both sides: the vehicle is standing
     still = np.isfinite(inp.sog) & (inp.sog <= STILL_MPS)
     sh = int(round(inp.lag_s))
     st = np.zeros(n, bool)
     idx = np.arange(n) + sh
     okk = (idx >= 0) & (idx < n)
     st[okk] = still[idx[okk]]
-    st_step = st[:-1] & st[1:] if n > 1 else np.zeros(0, bool)
-    Q[st_step] *= STILL_Q
+    return st[:-1] & st[1:] if n > 1 else np.zeros(0, bool)
+
+
+def _window_posterior(inp: _Inputs, p: dict, want_cov=True) -> ChainPosterior:
+    """The speed channel with the receiver's velocity filter (``speed_window_s`` 1 or 2 s): the
+    state [d, v, a] (:func:`singer_distance_model`), solved as one chain; the posterior returned
+    keeps [v, a] (as :func:`_speed_posterior` without a filter), draws included."""
+    n = len(inp.t_s)
+    F1, Q1 = singer_distance_model(p["sigma_a"], p["tau_a"])
+    F = np.broadcast_to(F1, (max(n - 1, 0), 3, 3)).copy()
+    Q = np.broadcast_to(Q1, (max(n - 1, 0), 3, 3)).copy()
+    Q[_still_steps(inp)] *= STILL_Q
+    node, H, H2, y, r = _window_measurements(inp, p["sigma_v"], float(p["speed_window_s"]))
+    m0 = np.zeros((n, 3))
+    m0[:, 1] = _segment_first(np.where(np.isfinite(inp.sog), inp.sog, inp.v_pos), inp.seg)
+    m0[:, 0] = m0[:, 1]
+    P0 = np.zeros((n, 3, 3))
+    P0[:, 0, 0] = P0[:, 1, 1] = PRIOR_SD[0] ** 2
+    P0[:, 2, 2] = PRIOR_SD[1] ** 2
+    post = chain_posterior(F, Q, _links(inp), m0, P0, node, H, y, r, want_cov, H_next=H2)
+    return ChainPosterior(post.mean[:, 1:], None if post.cov is None else post.cov[:, 1:, 1:], post.chol,
+                          post.loglik, 3, full_mean=post.mean, sub=(1, 2))
+
+
+def _speed_posterior(inp: _Inputs, p: dict, want_cov=True) -> ChainPosterior:
+    """The speed channel's posterior, state [v, a] per row; with a receiver velocity filter
+    (``p["speed_window_s"]`` > 0) :func:`_window_posterior`."""
+    if float(p.get("speed_window_s", 0.0) or 0.0) > 0.0:
+        return _window_posterior(inp, p, want_cov)
+    n = len(inp.t_s)
+    F1, Q1 = singer_model(p["sigma_a"], p["tau_a"])
+    link = _links(inp)
+    F = np.broadcast_to(F1, (max(n - 1, 0), 2, 2)).copy()
+    Q = np.broadcast_to(Q1, (max(n - 1, 0), 2, 2)).copy()
+    Q[_still_steps(inp)] *= STILL_Q  # the vehicle is standing
     node, H, y, r = _speed_measurements(inp, p["sigma_v"])
     m0 = np.zeros((n, 2))
     m0[:, 0] = _segment_first(np.where(np.isfinite(inp.sog), inp.sog, inp.v_pos), inp.seg)
@@ -463,9 +603,13 @@ def make_inputs(t_s, seg, has_fix, sog, v_pos, height, hdop, lag_s, exclude=None
                    None if alt_accuracy_m is None else np.asarray(alt_accuracy_m, float), float(lag_s), ex)
 
 
-def fit_params(inp: _Inputs, prior: ReceiverPrior, fit: bool = True) -> dict:
-    """Maximum-likelihood hyper-parameters of both channels (receiver prior as the start)."""
-    p = {"sigma_v": prior.sigma_v, "sigma_h": prior.sigma_h, "q_drift": prior.q_drift, **DEFAULT_MOTION}
+def fit_params(inp: _Inputs, prior: ReceiverPrior, fit: bool = True, speed_window_s: float = 0.0) -> dict:
+    """Maximum-likelihood hyper-parameters of both channels (receiver prior as the start), with the
+    receiver's velocity filter ``speed_window_s`` (0, 1 or 2 s; stated, not fitted)."""
+    if float(speed_window_s) not in SPEED_WINDOWS_S:
+        raise ValueError(f"speed_window_s must be one of {SPEED_WINDOWS_S}, got {speed_window_s!r}")
+    p = {"sigma_v": prior.sigma_v, "sigma_h": prior.sigma_h, "q_drift": prior.q_drift, **DEFAULT_MOTION,
+         "speed_window_s": float(speed_window_s)}
     info = {"profile": prior.name, "fitted": False}
     sub = _fit_subset(inp)
     n_sog = int((np.isfinite(sub.sog) & sub.has_fix).sum())
@@ -520,7 +664,8 @@ def _segment_gradient(x: np.ndarray, seg: np.ndarray) -> np.ndarray:
 def _rows_with_speed(inp: _Inputs, p: dict) -> np.ndarray:
     """Rows that get a speed: a fix, in a segment, inside the span its measurements cover."""
     n = len(inp.t_s)
-    node, *_ = _speed_measurements(inp, p["sigma_v"])
+    w = float(p.get("speed_window_s", 0.0) or 0.0)
+    node = (_window_measurements(inp, p["sigma_v"], w) if w > 0 else _speed_measurements(inp, p["sigma_v"]))[0]
     cover = np.zeros(n, bool)
     if len(node):
         segn = inp.seg[node]
@@ -538,12 +683,14 @@ def _rows_with_speed(inp: _Inputs, p: dict) -> np.ndarray:
 
 
 def smooth_kinematics(inp: _Inputs, prior: ReceiverPrior, params: dict | None = None,
-                      fit: bool = True, lag_sd_s: float = 0.0) -> Kinematics:
+                      fit: bool = True, lag_sd_s: float = 0.0, speed_window_s: float = 0.0) -> Kinematics:
     """Speed, acceleration, dh/dt and grade from the smoother on every row of ``inp`` (the frames'
     grid), NaN where a row has no fix or lies outside its segment's measurements. ``params``
-    (from a previous run's ``Kinematics.params``) skips the fit and reproduces the same result."""
+    (from a previous run's ``Kinematics.params``) skips the fit and reproduces the same result.
+    ``speed_window_s``: the receiver's velocity filter (mission.toml ``speed_window_s``)."""
     n = len(inp.t_s)
-    p = dict(params) if params is not None else {**fit_params(inp, prior, fit), "lag_sd_s": float(lag_sd_s)}
+    p = dict(params) if params is not None else {**fit_params(inp, prior, fit, speed_window_s),
+                                                 "lag_sd_s": float(lag_sd_s)}
     nan = np.full(n, np.nan)
     if n == 0 or not (inp.seg >= 0).any():
         return Kinematics(nan, nan, nan, nan, nan, nan, nan, nan, nan, p)
@@ -649,4 +796,5 @@ def params_from_info(info: dict) -> dict | None:
 
 __all__ = ["ChainPosterior", "Kinematics", "PROFILES", "ReceiverPrior", "chain_posterior", "fit_params",
            "grade_model", "inputs_from_frames", "kinematic_draws", "KinematicSampler", "make_inputs", "profile_for", "singer_model",
+           "singer_distance_model",
            "smooth_kinematics", "params_to_info", "params_from_info"]

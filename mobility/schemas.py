@@ -432,6 +432,8 @@ SPECS_LIST: list[Table] = [
             X("kin_sigma_h", F64, "m", "height white noise"),
             X("kin_q_drift", F64, "m²/s", "the receiver's height drift, a random walk"),
             X("kin_q_grade", F64, "1/m", "the road grade's random walk per metre travelled"),
+            X("kin_speed_window_s", F64, "s", "the receiver's velocity filter the speed channel modelled "
+                                             "(mission.toml `speed_window_s`; 0 = instantaneous SOG)"),
             X("kin_lag_sd_s", F64, "s", "the GPS lag's standard deviation used (≥ 0.25 s)"),
             X("kin_speed_loglik", F64, "", "log-likelihood of the speeds at the fit"),
             X("kin_speed_evals", I64, "count", "likelihood evaluations of the speed fit"),

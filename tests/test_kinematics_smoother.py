@@ -249,3 +249,125 @@ def test_a_failing_smoother_falls_back_to_the_thesis_filters(monkeypatch):
     r = build_frames(fixes, parse_mission({"vehicle": "equinox-2005", "gps_lag_s": 0.0}))
     assert r.info["kinematics"] == "thesis" and "LinAlgError" in r.info["kinematics_note"]
     assert np.allclose(r.frames["accel_mps2"].to_numpy().astype(float)[1:-1], 0.2, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- a receiver's velocity filter
+
+def test_singer_distance_model_against_closed_form_and_simulation():
+    """[d, v, a] (d = ∫v over the step): the [v, a] block is the Singer closed form; the d row is
+    ∫v = v₀Δ + a₀(τΔ − τ²(1 − e^{−Δ/τ})); its noise covariance matches 20 000 simulated paths."""
+    sigma_a, tau = 0.5, 0.8
+    F3, Q3 = K.singer_distance_model(sigma_a, tau)
+    F, Q = K.singer_model(sigma_a, tau)
+    assert np.allclose(F3[1:, 1:], F) and np.allclose(Q3[1:, 1:], Q)
+    assert np.allclose(F3[:, 0], 0.0)
+    assert F3[0, 1] == pytest.approx(1.0) and F3[0, 2] == pytest.approx(tau - tau ** 2 * (1 - math.exp(-1 / tau)))
+    rng = np.random.default_rng(7)
+    n, dt = 20000, 0.002
+    a = np.zeros(n)
+    v = np.zeros(n)
+    d = np.zeros(n)
+    phi = math.exp(-dt / tau)
+    for _ in range(int(round(1.0 / dt))):  # exact OU steps, trapezoidal integrals
+        a_new = phi * a + rng.normal(0.0, sigma_a * math.sqrt(1 - phi ** 2), n)
+        v_new = v + 0.5 * (a + a_new) * dt
+        d += 0.5 * (v + v_new) * dt
+        a, v = a_new, v_new
+    emp = np.cov(np.stack([d, v, a]))
+    assert np.allclose(emp, Q3, rtol=0.06, atol=2e-4)
+
+
+def test_two_node_measurements_equal_the_dense_gaussian():
+    """Measurements of x_k and x_{k+1} together (a box mean over two nodes): the banded solve's
+    means, marginal covariances and log p(y) equal dense Gaussian conditioning of the stacked chain."""
+    from scipy.stats import multivariate_normal
+
+    rng = np.random.default_rng(3)
+    N, d, M = 12, 3, 15
+    F1, Q1 = K.singer_distance_model(0.5, 1.5)
+    F, Q = np.broadcast_to(F1, (N - 1, d, d)).copy(), np.broadcast_to(Q1, (N - 1, d, d)).copy()
+    m0 = np.zeros((N, d))
+    m0[:, :2] = 5.0
+    P0 = np.broadcast_to(np.diag([4.0, 4.0, 1.0]), (N, d, d)).copy()
+    node = rng.integers(0, N - 1, M)
+    H, H2 = rng.normal(size=(M, d)), rng.normal(size=(M, d))
+    H2[::3] = 0.0
+    y, r = rng.normal(5, 1, M), rng.uniform(0.01, 0.1, M)
+    post = K.chain_posterior(F, Q, np.ones(N - 1, bool), m0, P0, node, H, y, r, H_next=H2)
+    n = N * d  # x = L·w + c, w = (x₀ − m₀, w₁, …)
+    L, c = np.zeros((n, n)), np.zeros(n)
+    L[:d, :d], c[:d] = np.eye(d), m0[0]
+    for k in range(N - 1):
+        L[(k + 1) * d:(k + 2) * d] = F[k] @ L[k * d:(k + 1) * d]
+        L[(k + 1) * d:(k + 2) * d, (k + 1) * d:(k + 2) * d] += np.eye(d)
+        c[(k + 1) * d:(k + 2) * d] = F[k] @ c[k * d:(k + 1) * d]
+    W = np.zeros((n, n))
+    W[:d, :d] = P0[0]
+    for k in range(N - 1):
+        W[(k + 1) * d:(k + 2) * d, (k + 1) * d:(k + 2) * d] = Q[k]
+    Sx = L @ W @ L.T
+    Hf = np.zeros((M, n))
+    for i in range(M):
+        Hf[i, node[i] * d:(node[i] + 1) * d] = H[i]
+        Hf[i, (node[i] + 1) * d:(node[i] + 2) * d] += H2[i]
+    Sy = Hf @ Sx @ Hf.T + np.diag(r)
+    G = Sx @ Hf.T @ np.linalg.inv(Sy)
+    xm = c + G @ (y - Hf @ c)
+    Sp = Sx - G @ Hf @ Sx
+    assert np.allclose(post.mean, xm.reshape(N, d), atol=1e-9)
+    assert post.loglik == pytest.approx(multivariate_normal(Hf @ c, Sy).logpdf(y), abs=1e-8)
+    for k in range(N):
+        assert np.allclose(post.cov[k], Sp[k * d:(k + 1) * d, k * d:(k + 1) * d], atol=1e-9)
+
+
+def _filtered_receiver(window_s: float, seed: int = 1, T: int = 1500):
+    """A drive whose acceleration is an OU process (σ 0.5 m/s², τ 0.8 s) at 100 Hz around 20 m/s;
+    the receiver reports the mean speed over ``window_s`` (centred) + 0.03 m/s noise in 0.1-knot
+    steps, as the simulated Garmin 18 does (mobility.simulate.receivers). Returns the truth and the
+    smoother's inputs on the 1 Hz grid."""
+    from scipy.signal import lfilter
+
+    rng = np.random.default_rng(seed)
+    dt, tau, sig = 0.01, 0.8, 0.5
+    nf = int(T / dt)
+    phi = math.exp(-dt / tau)
+    a = lfilter([1.0], [1.0, -phi], rng.normal(0, sig * math.sqrt(1 - phi ** 2), nf))
+    v = 20.0 + lfilter([dt], [1.0, -(1 - dt / 60.0)], a)  # weakly held at 20 m/s
+    a = np.gradient(v, dt)
+    w = int(round(window_s / dt))
+    vs = np.convolve(v, np.ones(w) / w, mode="same") if w else v
+    tf = np.arange(nf) * dt
+    tk = np.arange(5.0, T - 5.0)
+    q = 0.1 * 1852 / 3600
+    sog = np.round((np.interp(tk, tf, vs) + rng.normal(0, 0.03, tk.size)) / q) * q
+    return np.interp(tk, tf, a), _inputs(tk, sog)
+
+
+def test_receiver_velocity_filter_recovered_and_covered():
+    """A receiver that averages its speed over 2 s, told as speed_window_s = 2: the fitted Singer
+    parameters are the truth's (σ_a 0.5 m/s², τ_a 0.8 s, within 20 %) and the acceleration's 95 %
+    band covers 90-98 % of the seconds; modelled as instantaneous (0 s) it takes the vehicle for
+    smoother than it is (τ_a > 1.2 s) and its band is too narrow (< 90 %)."""
+    a_true, inp = _filtered_receiver(2.0)
+    cov = {}
+    for w in (0.0, 2.0):
+        p = K.fit_params(inp, K.PROFILES["dgps"], speed_window_s=w)
+        k = K.smooth_kinematics(inp, K.PROFILES["dgps"], params=p)
+        m = np.isfinite(k.accel_mps2)
+        m[:5] = m[-5:] = False
+        cov[w] = float(np.mean(np.abs(k.accel_mps2[m] - a_true[m]) <= 1.96 * k.accel_sd_mps2[m]))
+        if w == 2.0:
+            assert p["sigma_a"] == pytest.approx(0.5, rel=0.2) and p["tau_a"] == pytest.approx(0.8, rel=0.2)
+            assert 0.90 <= cov[w] <= 0.98
+        else:
+            assert p["tau_a"] > 1.2 and cov[w] < 0.90
+    assert k.params["speed_window_s"] == 2.0
+
+
+def test_speed_window_from_mission_toml():
+    from mobility.errors import InputError
+
+    assert parse_mission({"vehicle": "generic-car", "speed_window_s": 2}).speed_window_s == 2.0
+    assert parse_mission({"vehicle": "generic-car"}).speed_window_s == 0.0
+    with pytest.raises(InputError, match="speed_window_s"):
+        parse_mission({"vehicle": "generic-car", "speed_window_s": 1.5})
