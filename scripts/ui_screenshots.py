@@ -2,7 +2,7 @@
 what a user sees: the asset graph, a mission's metadata, its plots.
 
     python scripts/ui_screenshots.py --url http://127.0.0.1:3000 --out /tmp/screens \\
-        --partition stryker-c21.fl-2005-d1
+        --partition stryker-c21.fl-2005-d1 [--failed-partition <a failed mission's key>]
 
 Needs Debian's ``chromium`` (``apt-get install -y chromium``) and ``websockets`` (installed with
 dagster-webserver). Chromium runs with a new empty profile and no network but the UI's. Each shot
@@ -119,7 +119,16 @@ CLICK_TEXT = """(t => { const el = [...document.querySelectorAll('button, a, spa
     if (!el) return false; el.scrollIntoView({block: 'center'}); el.click(); return true; })(%s)"""
 
 
-async def run(url: str, out: Path, partition: str, width: int, height: int):
+CLICK_ROW = """(label => { const row = [...document.querySelectorAll('tr')].find(r => r.children.length >= 2
+    && r.children[0].innerText.trim() === label); if (!row) return false;
+    const el = [...row.querySelectorAll('*')].find(e => e.children.length === 0 && e.innerText
+    && e.innerText.trim() === '[Show Markdown]'); if (!el) return false;
+    el.scrollIntoView({block: 'center'}); el.click(); return true; })(%s)"""
+CLICK_BUTTON = """(t => { const b = [...document.querySelectorAll('button, a')].find(e => e.innerText
+    && e.innerText.trim() === t); if (!b) return false; b.click(); return true; })(%s)"""
+
+
+async def run(url: str, out: Path, partition: str, width: int, height: int, failed: str | None = None):
     import websockets
 
     out.mkdir(parents=True, exist_ok=True)
@@ -141,15 +150,20 @@ async def run(url: str, out: Path, partition: str, width: int, height: int):
             for asset in ("mission_summary", "power_1hz", "validation", "exceedance", "gps_fixes"):
                 await p.goto(f"{url}/assets/{asset}?view=partitions&partition={partition}", "Metadata", 5)
                 await p.shot(out / f"{asset}_partition.png", full=True)
-            # the plots, opened as the UI shows them ("Show Markdown")
-            for asset, n_plots in (("power_1hz", 1), ("mission_summary", 1), ("exceedance", 1)):
+            # the plots and the summary's preview, opened as the UI shows them ("Show Markdown" of
+            # the metadata row with that label)
+            for asset, label in (("power_1hz", "plot"), ("mission_summary", "route_map"), ("exceedance", "plot"),
+                                 ("mission_summary", "preview")):
                 await p.goto(f"{url}/assets/{asset}?view=partitions&partition={partition}", "Metadata", 5)
-                for i in range(n_plots):
-                    if await p.js(CLICK_TEXT % (i, json.dumps("[Show Markdown]"))):
-                        await asyncio.sleep(2)
-                        await p.shot(out / f"{asset}_plot{i}.png")
-                        await p.js("document.dispatchEvent(new KeyboardEvent('keydown', {key: 'Escape'}))")
-                        await asyncio.sleep(1)
+                if await p.js(CLICK_ROW % json.dumps(label)):
+                    await asyncio.sleep(2)
+                    await p.shot(out / f"{asset}_{label}.png")
+            if failed:  # a failed partition: its banner, then its run's log ("View logs")
+                await p.goto(f"{url}/assets/gps_fixes?view=partitions&partition={failed}", "failed", 5)
+                await p.shot(out / "gps_fixes_failed_partition.png")
+                if await p.js(CLICK_BUTTON % json.dumps("View logs")):
+                    await asyncio.sleep(3)
+                    await p.shot(out / "gps_fixes_failed_partition_logs.png")
             # the landing asset (refused folders), checks, the sensors
             await p.goto(f"{url}/assets/landing", "refused", 4)
             await p.shot(out / "landing_asset.png", full=True)
@@ -166,10 +180,11 @@ def main(argv=None) -> int:
     ap.add_argument("--url", default="http://127.0.0.1:3000")
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--partition", default="stryker-c21.fl-2005-d1")
+    ap.add_argument("--failed-partition", help="a failed mission's partition key: its page and its run's log")
     ap.add_argument("--width", type=int, default=1600)
     ap.add_argument("--height", type=int, default=1000)
     a = ap.parse_args(argv)
-    asyncio.run(run(a.url.rstrip("/"), a.out, a.partition, a.width, a.height))
+    asyncio.run(run(a.url.rstrip("/"), a.out, a.partition, a.width, a.height, a.failed_partition))
     return 0
 
 
