@@ -17,7 +17,11 @@ decode the same frames (checked: our output's rows = the peer's value count).
 check=True)`` for every line plus the same fields merged per epoch in Python, as
 ``bench_nmea.py``) on a GGA+RMC log of ``--epochs`` epochs.
 
-Files are generated once into ``/tmp/bench_cli`` (a few minutes for the python-can writers).
+Files are generated once into ``/tmp/bench_cli`` (a few minutes for the python-can writers), in a
+child process, and the output rows are counted in another: Linux reports a child's peak RSS as at
+least its parent's at the fork (``ru_maxrss`` keeps the pre-``exec`` high-water mark), so this
+process stays small (before, a first run that generated the files reported the generator's ~490 MB
+as every child's peak).
 """
 from __future__ import annotations
 
@@ -114,39 +118,47 @@ def can_files(d: Path, n: int, formats: list[str]) -> dict[str, Path]:
 
 
 def bench_can(a) -> None:
-    import bench_can
-
     d = Path(a.dir)
-    files = can_files(d, a.frames, a.formats.split(","))
-    dbcs = [str(p) for p in bench_can._dbc_paths(d)]
+    n, formats = a.frames, a.formats.split(",")
+    files = {"candump": d / f"bench_{n}.log", "blf": d / f"bench_{n}.blf", "mf4": d / f"bench_{n}.mf4",
+             **({"asc": d / f"bench_{n}.asc"} if "asc" in formats else {})}
+    # bench_can._dbc_paths (not imported here: numpy): the J1939 DBC written by the generating child
+    dbcs = [str(d / "j1939_bench.dbc"), str(ROOT / "tests" / "data" / "cantools" / "abs.dbc")]
     for fmt in a.formats.split(","):
         log = str(files[fmt])
         out = str(d / f"out_{fmt}.parquet")
         ours, peer = paired([*MOBILITY, "can", log, "--dbc", *dbcs, "-o", out],
                             [PY, "-c", PEER_CAN, log, *dbcs], a.runs)
-        import polars as pl
-
-        rows = pl.scan_parquet(out).select(pl.len()).collect().item()
+        rows = _rows(out)
         n_peer, v_peer = (int(x) for x in peer[-1]["out"].split())
         assert rows == v_peer, f"{fmt}: {rows} signal rows vs the peer's {v_peer} values"
         print(f"{fmt}: {n_peer:,} frames, {rows:,} decoded values on both sides ({Path(log).stat().st_size / 1e6:.0f} MB)")
         report(fmt, ours, peer)
 
 
-def bench_nmea(a) -> None:
+def _rows(parquet: str) -> int:
+    """Rows of a Parquet file, counted in a child (polars is not imported here: see the docstring)."""
+    code = "import sys, polars as pl; print(pl.scan_parquet(sys.argv[1]).select(pl.len()).collect().item())"
+    return int(subprocess.run([PY, "-c", code, parquet], check=True, capture_output=True, text=True).stdout)
+
+
+def nmea_file(d: Path, epochs: int) -> Path:
     import bench_nmea
 
-    d = Path(a.dir)
     d.mkdir(parents=True, exist_ok=True)
-    log = d / f"nmea_{a.epochs}.log"
+    log = d / f"nmea_{epochs}.log"
     if not log.exists():
-        bench_nmea.generate(log, 2 * a.epochs)
+        bench_nmea.generate(log, 2 * epochs)
+    return log
+
+
+def bench_nmea(a) -> None:
+    d = Path(a.dir)
+    log = d / f"nmea_{a.epochs}.log"
     out = str(d / "out_nmea.parquet")
     ours, peer = paired([*MOBILITY, "nmea", str(log), "-o", out],
                         [PY, "-c", PEER_NMEA, str(log), str(ROOT / "benchmarks")], a.runs)
-    import polars as pl
-
-    rows = pl.scan_parquet(out).select(pl.len()).collect().item()
+    rows = _rows(out)
     assert rows == int(peer[-1]["out"].split()[1]), "epoch counts differ"
     print(f"nmea: {2 * a.epochs:,} sentences, {rows:,} epochs on both sides ({log.stat().st_size / 1e6:.0f} MB)")
     report("nmea", ours, peer)
@@ -160,8 +172,19 @@ def main(argv=None) -> int:
     ap.add_argument("--formats", default="candump,asc,blf,mf4")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--dir", default="/tmp/bench_cli")
+    ap.add_argument("--generate-only", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     Path(a.dir).mkdir(parents=True, exist_ok=True)
+    if a.generate_only:  # the child that writes the inputs
+        if a.what == "can":
+            from bench_can import _dbc_paths
+
+            can_files(Path(a.dir), a.frames, a.formats.split(","))
+            _dbc_paths(Path(a.dir))
+        else:
+            nmea_file(Path(a.dir), a.epochs)
+        return 0
+    subprocess.run([PY, __file__, *(sys.argv[1:] if argv is None else argv), "--generate-only"], check=True)
     (bench_can if a.what == "can" else bench_nmea)(a)
     return 0
 
