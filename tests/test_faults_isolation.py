@@ -67,7 +67,7 @@ def _bad_cases(straight_mission, landing: Path, tmp: Path) -> dict[str, str]:
 @pytest.fixture
 def faults(monkeypatch):
     """Inject the faults no file can carry: an exception in a step, a full disk, a hang."""
-    real_power, real_frames, real_write = pipeline_mod.stage_power, pipeline_mod.stage_frames, lake_mod.Lake.write
+    real_power, real_frames, real_write = pipeline_mod.stage_power, pipeline_mod.stage_frames, lake_mod.Lake.write_read
 
     def stage_power(frames, cfg, terrain=None):
         if cfg.site == "boom":
@@ -87,7 +87,7 @@ def faults(monkeypatch):
 
     monkeypatch.setattr(pipeline_mod, "stage_power", stage_power)
     monkeypatch.setattr(pipeline_mod, "stage_frames", stage_frames)
-    monkeypatch.setattr(lake_mod.Lake, "write", write)
+    monkeypatch.setattr(lake_mod.Lake, "write_read", write)  # Lake.write and the IO manager both write here
 
 
 def _tables(lake: Path, vehicle: str) -> dict[str, pl.DataFrame]:
