@@ -145,7 +145,7 @@ class LakeIOManager(dg.ConfigurableIOManager):
         run_id = _run_id(context)
         df = _WRITTEN.get((run_id, table, v, m)) if run_id is not None else None
         if df is None:
-            df = self.lake().read(table, v, m, version=run_id)
+            df = self.lake().read(table, v, m, version=run_id, ids=False)
         df = df.drop([c for c in ID_COLUMNS if c in df.columns])
         typ = getattr(context.dagster_type, "typing_type", None)
         if isinstance(typ, type) and typ is not pl.DataFrame and hasattr(typ, "from_dict"):
