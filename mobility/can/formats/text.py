@@ -40,9 +40,13 @@ def split_rejects(g: pl.DataFrame, reason: pl.Expr, source: str) -> tuple[pl.Dat
     """(rows of ``g`` without a ``reason``, the others as REJECTS rows: ``source``, their
     ``line_no``, the ``line`` cut at 200 characters and the reason)."""
     g = g.with_columns(reason=reason)
-    rej = g.filter(pl.col("reason").is_not_null()).select(
+    return g.filter(pl.col("reason").is_null()), _rejects(g.filter(pl.col("reason").is_not_null()), source)
+
+
+def _rejects(bad: pl.DataFrame, source: str) -> pl.DataFrame:
+    """REJECTS rows of parsed lines that carry a ``reason``."""
+    return bad.select(
         source_file=pl.lit(source), line_no="line_no", raw=pl.col("line").str.slice(0, 200), reason="reason")
-    return g.filter(pl.col("reason").is_null()), rej
 
 
 #: a ``reason`` that is not a reject: `split_marked` hands those rows back whole (CAN FD lines,
@@ -59,9 +63,7 @@ def split_marked(g: pl.DataFrame, reason: pl.Expr, source: str) -> tuple[pl.Data
     marked = bad.filter(pl.col("reason") == MARK)
     if marked.height:
         bad = bad.filter(pl.col("reason") != MARK)
-    rej = bad.select(
-        source_file=pl.lit(source), line_no="line_no", raw=pl.col("line").str.slice(0, 200), reason="reason")
-    return g.filter(pl.col("reason").is_null()), rej, marked
+    return g.filter(pl.col("reason").is_null()), _rejects(bad, source), marked
 
 
 def text_chunks(path: Path, chunk_bytes: int, notes: dict | None = None) -> Iterator[tuple[bytes, int]]:
