@@ -28,7 +28,7 @@ from assets.common import (
     table_metadata,
 )
 from mobility import pipeline
-from mobility.fixes import fix_expr, no_fix_sentence
+from mobility.fixes import fix_files, no_fix_sentence
 from mobility.markdown import markdown_table
 from mobility.plots import exceedance_png, md_image, mission_title, power_png, route_png
 from resources import LakeResource, LandingResource
@@ -73,8 +73,7 @@ def _title(v: str, m: str, cfg) -> str:
 def _valid_fix_text(fixes: pl.DataFrame, n_valid: int) -> str:
     if n_valid > 0:
         return f"{n_valid} of {fixes.height} epochs have a fix usable for power"
-    files = sorted(set(fixes["source_file"].drop_nulls().to_list())) if fixes.height else []
-    return f"{', '.join(files) or 'the mission'}: {no_fix_sentence(fixes)}"
+    return f"{fix_files(fixes) or 'the mission'}: {no_fix_sentence(fixes)}"
 
 
 def _float_or_none(x):
@@ -129,7 +128,7 @@ def gps(context: dg.AssetExecutionContext, landing: LandingResource):
     res = pipeline.stage_gps(mi.mission, mi.config, require_fix=False)  # no fix: the blocking check says so
     _log_warnings(context, res.stats.get("warnings"))
     meta = pipeline.gps_meta_row(res)
-    n_valid = res.fixes.filter(fix_expr(res.fixes)).height
+    n_valid = res.stats["fix_kinds"]["fix"]  # the stage classified every epoch (mobility.fixes)
     span = None
     if res.fixes.height:
         span = (res.fixes["utc"].max() - res.fixes["utc"].min()).total_seconds()

@@ -66,6 +66,14 @@ def fix_kinds(fixes: pl.DataFrame) -> dict[str, int]:
     return {k: int(c.get(k, 0)) for k in FIX_KINDS}
 
 
+def fix_files(fixes: pl.DataFrame) -> str:
+    """The ``source_file`` values of the epochs, sorted and comma-separated ("" without any): what
+    an error about the fixes names."""
+    if not fixes.height or "source_file" not in fixes.columns:
+        return ""
+    return ", ".join(sorted(set(fixes["source_file"].drop_nulls().to_list())))
+
+
 def no_fix_sentence(fixes: pl.DataFrame) -> str:
     """One sentence saying that the log holds no usable fix, with the epochs of each kind."""
     kinds = fix_kinds(fixes)

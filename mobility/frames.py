@@ -509,8 +509,7 @@ def valid_epochs(fixes: pl.DataFrame) -> pl.DataFrame:
         ((pl.col("_kind") == "fix") & pl.col("utc").is_not_null()).alias("_valid"),
     ).filter(pl.col("utc").is_not_null())
     if f.filter(pl.col("_valid")).height == 0:
-        files = sorted(set(f["source_file"].drop_nulls().to_list())) if f.height else []
-        raise InputError(", ".join(files) or src_name, _fixes.no_fix_sentence(fixes))
+        raise InputError(_fixes.fix_files(f) or src_name, _fixes.no_fix_sentence(fixes))
     return f
 
 

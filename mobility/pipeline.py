@@ -86,7 +86,7 @@ def stage_gps(mission: Mission, cfg: MissionConfig, *, require_fix: bool = True)
     (``mobility.can.gnss.read_gnss``: CANedge layouts or the ``[gps]`` table). ``stats["warnings"]``:
     the readers' warnings. With ``require_fix`` a log without any fix usable for power is an
     ``InputError`` saying so in one sentence (``mobility.fixes.no_fix_sentence``)."""
-    from mobility.fixes import fix_kinds, no_fix_sentence
+    from mobility.fixes import fix_files, fix_kinds, no_fix_sentence
 
     paths = mission.files_of("nmea")
     if paths:
@@ -114,8 +114,7 @@ def stage_gps(mission: Mission, cfg: MissionConfig, *, require_fix: bool = True)
         stats = {**gnss.stats, "gps_source": "can", "warnings": list(gnss.warnings)}
     stats["fix_kinds"] = fix_kinds(fixes)
     if require_fix and stats["fix_kinds"]["fix"] == 0:
-        files = sorted(set(fixes["source_file"].drop_nulls().to_list())) if fixes.height else []
-        raise InputError(", ".join(files) or mission.path, no_fix_sentence(fixes))
+        raise InputError(fix_files(fixes) or mission.path, no_fix_sentence(fixes))
     for kind, what in (("simulator", "in simulator mode"), ("manual", "of manual input"),
                        ("dead_reckoning", "of dead reckoning")):
         if stats["fix_kinds"][kind]:
