@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from mobility.errors import InputError
+from mobility.grade import GRADE_METHODS, WINDOW_M
 from mobility.resistance import MR_MODELS
 from mobility.terrain import SOILS, SOILS_TEXT
 from mobility.validate import Range, bins, known_keys, number, one_of, table
@@ -31,7 +32,6 @@ DEFAULT_KINEMATICS = "smoother"
 RECEIVER_PROFILES = ("autonomous", "dgps", "rtk")  # mobility.kinematics.PROFILES
 SPEED_WINDOWS_S = (0.0, 1.0, 2.0)  # mobility.kinematics.SPEED_WINDOWS_S
 DEFAULT_UNCERTAINTY_DRAWS = 200
-GRADE_METHODS = ("motion", "thesis")
 CAN_KEYS = ("dbc", "engine_speed_rpm", "engine_torque", "wheel_speed_rpm", "wheel_speed", "vehicle_speed",
             "clutch_engaged", "brake_on", "gear", "drawbar_n", "reference_torque_nm", "clock_offset_s",
             "clock_drift")
@@ -116,7 +116,7 @@ class MissionConfig:
     allow_no_checksum: bool = False
     gap_split_s: float = 5.0
     grade_method: str = "motion"  # P_grade from the road travelled (mobility.grade); "thesis": Eq. 9 as printed
-    grade_window_m: float = 100.0  # m, distance window of the grade fit (mobility.grade.WINDOW_M)
+    grade_window_m: float = WINDOW_M  # m, distance window of the grade fit (mobility.grade)
     max_grade: float | None = None  # steeper grades are flagged; None: the vehicle's, else ROAD_MAX_GRADE
     gps: dict[str, Any] = field(default_factory=dict)  # [gps]: GNSS signals on a CAN bus
 
