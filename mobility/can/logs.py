@@ -231,7 +231,7 @@ class LogStream:
                                           for lay, ch in found]
             self.collect |= set(G.CANEDGE_OFFSETS)
             self._key_ids |= {lay.base + 2 for lay, _ch in found}
-        mask = G.layout_mask(self.layouts)
+        mask = frames.select(G.layout_mask(self.layouts).alias("m")).to_series()  # evaluated once
         return [(self.decoder, frames.filter(~mask)), (self.gnss_decoder, frames.filter(mask))]
 
     def _collect(self, signals: pl.DataFrame, frames: pl.DataFrame) -> None:
@@ -239,8 +239,7 @@ class LogStream:
         if not self.collect and not self._key_ids:
             return
         if self.collect:
-            msg = signals["message"].cast(pl.String)
-            sel = msg.is_in(list(self.collect))
+            sel = signals["message"].is_in(list(self.collect))  # on the Categorical: no String copy
             if sel.any():
                 self._collected.append(signals.filter(sel).with_columns(
                     pl.col("message").cast(pl.String), pl.col("signal").cast(pl.String),
