@@ -346,9 +346,10 @@ def _measured_power(frames: pl.DataFrame, veh: Vehicle, gear: np.ndarray | None)
     # engine speed or torque filled between two OBD-II polls (mobility.frames._fill_polled)
     if "can_filled" in frames.columns:
         filled = frames.get_column("can_filled").str.contains("engine_").fill_null(False).to_numpy()
-        interp = {0: 10, 6: 11, 7: 12, 8: 13}
-        for a, b in interp.items():
-            reason_code = np.where(ok & filled & (reason_code == a), b, reason_code).astype(np.uint8)
+        # a usable second's code is 0, 6, 7 or 8: each has its ";interpolated-between-polls" twin
+        interp = np.arange(256, dtype=np.uint8)
+        interp[[0, 6, 7, 8]] = [10, 11, 12, 13]
+        reason_code = np.where(ok & filled, interp[reason_code], reason_code)
     return p_eng, p_acc, p_dw, reason_code
 
 
