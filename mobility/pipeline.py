@@ -178,7 +178,7 @@ def stage_can(mission: Mission, cfg: MissionConfig, write_signals=None) -> CanSt
                       collect=collect)
     inputs = model_inputs(res.index, cfg.can, dbcs, consume=True,
                           vehicle_reference_torque_nm=cfg.vehicle.engine.reference_torque_nm)
-    pairs = gnss_time_pairs(res.index)
+    pairs = None
     stats = dict(res.stats)
     warnings = list(res.stats.get("warnings", []))  # the decoder's (CAN FD frames on classic messages)
     if cfg.gps and res.gnss_signals is not None and res.gnss_signals.height:
@@ -188,6 +188,8 @@ def stage_can(mission: Mission, cfg: MissionConfig, write_signals=None) -> CanSt
         if gmap is not None and gmap.time is not None:
             g = fixes_from_signals(res.gnss_signals, gmap, date=cfg.date, logger_start_utc=res.start_utc)
             pairs = g.fixes.select("t_log_s", (pl.col("utc").dt.epoch("us") / 1e6).alias("gnss_utc_s"))
+    if pairs is None:  # the CANedge GNSS time message, when [gps] maps no GNSS time
+        pairs = gnss_time_pairs(res.index)
     if inputs is not None and inputs.height:
         have = set(inputs["input"].unique().to_list())
         if "engine_torque_pct" in have and "engine_torque_nm" not in have:
