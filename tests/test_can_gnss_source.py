@@ -220,3 +220,26 @@ def test_idling_truck_drives_nowhere(tmp_path):
     assert s["distance_km"][0] < 0.05 and s["positive_energy_kwh"][0] < 0.05
     assert out["info"]["n_grade_implausible"] > 0
     assert any("grade steeper than max_grade = 0.35" in w for w in out["warnings"])
+
+
+def test_channel_less_log_keeps_its_gnss_frames(tmp_path):
+    """A python-can CSV has no channel column: the built-in layout found on channel "None" must
+    still take its frames (a null channel once dropped them from both decoders, uncounted)."""
+    from mobility.can.formats import read_frames
+    from mobility.can.gnss import read_gnss
+    from mobility.can.logs import LogStream
+
+    fr = read_frames(D / F2021).frames
+    csv = tmp_path / "gnss.csv"
+    fr.select(timestamp=pl.col("t_log_s") + 1.6e9, arbitration_id="frame_id",
+              extended=pl.col("is_extended").cast(pl.Int8), remote=pl.lit(0), error=pl.lit(0), dlc="dlc",
+              data=pl.col("data").bin.encode("base64")).write_csv(csv)
+    counts = []
+    for p in (D / F2021, csv):
+        ls = LogStream([p], [])
+        for _chunk in ls.signals():
+            pass
+        assert ls.decoder.n_frames + ls.gnss_decoder.n_frames == fr.height  # every frame to one decoder
+        counts.append((ls.gnss_decoder.n_frames, ls.gnss_signals().height))
+    assert counts[1] == counts[0] and counts[0][0] > 0
+    assert read_gnss([csv], []).fixes.height == 571  # CSS README: 571 epochs

@@ -175,10 +175,12 @@ def detect_layouts(frames: pl.DataFrame, user_dbcs=()) -> list[tuple[Layout, str
 
 
 def layout_mask(found: list[tuple[Layout, str]]) -> pl.Expr:
-    """The frames of the detected layouts: their channel and ids (``Layout.ids``)."""
+    """The frames of the detected layouts: their channel and ids (``Layout.ids``). A log without
+    channels (python-can CSV) has its layout on channel ``"None"``, as `detect_layouts` names it:
+    a null channel compares as that (never null, which would drop the frame from both sides)."""
     c = pl.lit(False)
     for lay, ch in found:
-        c = c | ((pl.col("channel").cast(pl.String) == ch) & ~pl.col("is_extended")
+        c = c | ((pl.col("channel").cast(pl.String).fill_null("None") == ch) & ~pl.col("is_extended")
                  & pl.col("frame_id").is_between(lay.ids.start, lay.ids.stop - 1))
     return c
 
