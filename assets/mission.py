@@ -231,15 +231,16 @@ def mission_aggregates(context: dg.AssetExecutionContext, landing: LandingResour
     v, m = ids(context)
     cfg = landing.mission_input(v, m).config
     aggs = pipeline.stage_aggregates(frames_1hz, power_1hz, cfg, alignment.record, alignment.facts)
+    title = _title(v, m, cfg)
     outputs = []
     for t in AGG_TABLES:
         md = table_metadata(aggs[t], table=t)
         if t == "exceedance" and aggs[t].height:
             _plot(context, md, "plot", "exceedance plot", "exceedance",
-                  lambda: exceedance_png({_title(v, m, cfg): aggs["exceedance"]}, _title(v, m, cfg)))
+                  lambda: exceedance_png({title: aggs["exceedance"]}, title))
         if t == "mission_summary":
             _plot(context, md, "route_map", "route map", "route by power",
-                  lambda: route_png(frames_1hz, power_1hz, _title(v, m, cfg)))
+                  lambda: route_png(frames_1hz, power_1hz, title))
         outputs.append(dg.Output(aggs[t], t, metadata=md))
     yield from checked(outputs, [schema_check(t, aggs[t]) for t in AGG_TABLES])
 
