@@ -82,13 +82,6 @@ CAN_INPUTS = ("engine_speed_rpm", "engine_torque_nm", "wheel_speed_rpm", "wheel_
 
 # --------------------------------------------------------------------------- projection
 
-def fix_expr(fixes: pl.DataFrame) -> pl.Expr:
-    """An epoch with a fix a power model may use (:func:`mobility.fixes.fix_expr`: GGA quality 1-5,
-    or for epochs without GGA a 2D/3D mode; never dead reckoning, manual input, simulator, RMC
-    status V or mode N)."""
-    return _fixes.fix_expr(fixes)
-
-
 def utm_epsg(lat_deg: float, lon_deg: float) -> int:
     """EPSG code of the WGS 84 / UTM zone containing (lat, lon) (326zz north, 327zz south)."""
     zone = int(math.floor((lon_deg + 180.0) / 6.0)) % 60 + 1
