@@ -648,8 +648,6 @@ class RoadGrade:
     implausible: np.ndarray
     flag_label: str
     info: dict
-    grade_sd: np.ndarray | None = None  # standard error of the grade fit (motion)
-    dhdt_sd_mps: np.ndarray | None = None  # σ of V·grade from the speed's σ and the grade's (motion)
 
 
 def road_grade(g: SecondGrid, kin: Kinematics, trk: Track, speed_gps_mps: np.ndarray,
@@ -677,7 +675,6 @@ def road_grade(g: SecondGrid, kin: Kinematics, trk: Track, speed_gps_mps: np.nda
     if not np.isfinite(H).any():  # no altitude in the log: flat ground (kinematics says dh/dt = 0)
         grade = np.where(moving, 0.0, np.nan)
         return RoadGrade(grade, kin.dhdt_mps, hseg, np.zeros(n, bool), "", {**info, "grade_source": "none"})
-    grade_se = dhdt_sd = None
     at_rest = g.has_fix & known & ~moving
     if cfg.grade_method == "thesis":
         h_f = running_mean(g.t_s, np.where(hseg >= 0, H, np.nan), hseg, cfg.elevation_filter_s)
@@ -698,7 +695,7 @@ def road_grade(g: SecondGrid, kin: Kinematics, trk: Track, speed_gps_mps: np.nda
     else:
         x = _grade.along_track_distance_m(g.t_s, speed_gps_mps, mov_gps, g.seg)
         use = mov_gps & np.isfinite(H)
-        grade, grade_se = _grade.grade_over_distance(x, H, hseg, use, cfg.grade_window_m, return_se=True)
+        grade = _grade.grade_over_distance(x, H, hseg, use, cfg.grade_window_m)
         dhdt = np.where(moving, v * grade, np.where(at_rest, 0.0, np.nan))
         grade = np.where(moving | mov_gps, grade, np.nan)
         with np.errstate(invalid="ignore"):
@@ -706,7 +703,7 @@ def road_grade(g: SecondGrid, kin: Kinematics, trk: Track, speed_gps_mps: np.nda
         label, source = f"grade>{max_grade(cfg):g}", "distance-fit"
     info.update({"grade_source": source, "n_grade_implausible": int(bad.sum()),
                  "n_moving_without_grade": int((moving & ~np.isfinite(grade)).sum())})
-    return RoadGrade(grade, dhdt, hseg, bad, label, info, grade_se, dhdt_sd)
+    return RoadGrade(grade, dhdt, hseg, bad, label, info)
 
 
 def quality_flags(g: SecondGrid, accel_mps2: np.ndarray, cfg: MissionConfig,
