@@ -544,7 +544,7 @@ class Decoder:
                     width, wins = windows
                     mat, _ = payload_matrix(data.gather(idx), width)
                     mat[:, length:] = 0  # cantools decodes the DBC length's bytes only
-                    self._vectorised_long(m, mat, wins, idx + offset, na_rule, rows)
+                    self._vectorised_windows(m, mat, wins, idx + offset, na_rule, rows)
                     self.decoded_frames += idx.size - n_tp
                 else:
                     sub = part[idx].with_columns(tp_virtual=pl.lit(is_virtual))
@@ -586,16 +586,9 @@ class Decoder:
 
     @staticmethod
     def _vectorised(m, mat: np.ndarray, rows_idx: np.ndarray, na_rule: bool, rows: _Rows, only=None, name=None):
-        w = np.ascontiguousarray(mat[:, :8]) if mat.shape[1] != 8 or not mat.flags.c_contiguous else mat
-        w_le = w.view("<u8").ravel()
-        w_be = w.view(">u8").ravel().astype(np.uint64)
-        for sig in m.signals:
-            if only is not None and sig.name not in only:
-                continue
-            raw = _signal_raw(sig, w_le, w_be)
-            vals = _scale(sig, raw)
-            na = J.not_available(raw, sig.length) if (na_rule and not sig.is_float) else None
-            rows.add(rows_idx, vals, na, name or m.name, sig.name, sig.unit or None)
+        """A message of up to 8 bytes: every signal (of ``only``) from the first 8-byte word."""
+        wins = [(sig, 0) for sig in m.signals if only is None or sig.name in only]
+        Decoder._vectorised_windows(m, mat, wins, rows_idx, na_rule, rows, name=name)
 
     def _count_fd_mismatch(self, m, is_fd: np.ndarray) -> None:
         """Count the frames of ``m`` whose format (``is_fd``; None = not known) is not the DBC
@@ -621,9 +614,11 @@ class Decoder:
         return self._windows[key]
 
     @staticmethod
-    def _vectorised_long(m, mat: np.ndarray, wins, rows_idx: np.ndarray, na_rule: bool, rows: _Rows):
-        """`_vectorised` for a message longer than 8 bytes: each signal from the 8-byte word at its
-        first byte (``mat`` is (n, width) with width >= first byte + 8 for every signal)."""
+    def _vectorised_windows(m, mat: np.ndarray, wins, rows_idx: np.ndarray, na_rule: bool, rows: _Rows,
+                            name=None):
+        """Each signal of ``wins`` ((signal, first byte)) from the 8-byte word at its first byte
+        (``mat`` is (n, width) with width >= first byte + 8 for every signal): all at byte 0 for a
+        message of up to 8 bytes (`_vectorised`), `_long_windows` for a longer one."""
         words: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for sig, b0 in wins:
             if b0 not in words:
@@ -633,7 +628,7 @@ class Decoder:
             raw = _signal_raw(sig, w_le, w_be, b0)
             vals = _scale(sig, raw)
             na = J.not_available(raw, sig.length) if (na_rule and not sig.is_float) else None
-            rows.add(rows_idx, vals, na, m.name, sig.name, sig.unit or None)
+            rows.add(rows_idx, vals, na, name or m.name, sig.name, sig.unit or None)
 
     def _undecoded_rejects(self, bad: pl.DataFrame) -> pl.DataFrame:
         ids = bad.select("frame_id", "is_extended").unique()
