@@ -60,7 +60,7 @@ class TermModel:
     dr_dm: np.ndarray  # kN per kg
     dr_dcrr: np.ndarray  # kN per unit Crr
     gamma: np.ndarray
-    k_drag: float  # ½ρ/1000, kW per (m² · (m/s)³)
+    rho_kg_m3: float  # air density
     f_db_kn: np.ndarray  # drawbar force · cos Θ, kN
     mass_kg: float
     cda_m2: float
@@ -68,6 +68,11 @@ class TermModel:
     mass_sd: float
     cda_sd: float
     crr_sd: float
+
+    @property
+    def k_drag(self) -> float:
+        """½ρ/1000, kW per (m² · (m/s)³): the drag term's coefficient of C_D·A_f·V³."""
+        return 0.5 * self.rho_kg_m3 / 1000.0
 
 
 def term_model(frames: pl.DataFrame, power: pl.DataFrame, cfg) -> TermModel:
@@ -91,7 +96,7 @@ def term_model(frames: pl.DataFrame, power: pl.DataFrame, cfg) -> TermModel:
     dr_dcrr = np.asarray(r, float) / crr if cfg.motion_resistance == "crr" and crr > 0 else np.zeros(power.height)
     gamma = _f64(power, "gamma", 0.0)
     f_db = _drawbar_force_n(frames, cfg) * math.cos(math.radians(cfg.drawbar_angle_deg)) / 1000.0
-    return TermModel(np.asarray(r, float), dr_dm, dr_dcrr, np.nan_to_num(gamma), 0.5 * _air_density(cfg.atmosphere) / 1000.0,
+    return TermModel(np.asarray(r, float), dr_dm, dr_dcrr, np.nan_to_num(gamma), _air_density(cfg.atmosphere),
                      f_db, veh.mass_kg, veh.cda_m2, crr, veh.mass_kg_sd, veh.cda_m2_sd,
                      veh.crr_sd if cfg.motion_resistance == "crr" else 0.0)
 
@@ -159,6 +164,8 @@ class PowerSampler:
         self.tm = term_model(frames, power, cfg)
 
     def draws(self, n_draws: int, rng: np.random.Generator) -> np.ndarray:
+        from mobility.physics import p_drag_kw, p_drawbar_kw, p_grade_kw, p_inertia_kw, p_mr_kw
+
         tm = self.tm
         D = self.kin.draws(n_draws, rng)
         dm = np.clip(rng.normal(0.0, tm.mass_sd, n_draws), -0.5 * tm.mass_kg, None)[:, None]
@@ -167,8 +174,9 @@ class PowerSampler:
         v, a, dh = D["speed_mps"], D["accel_mps2"], D["dhdt_mps"]
         m = tm.mass_kg + dm
         r = tm.r_kn[None] + tm.dr_dm[None] * dm + tm.dr_dcrr[None] * dc
-        return (r * v + m * G_MPS2 / 1000.0 * dh + m * (1.0 + tm.gamma[None]) / 1000.0 * a * v
-                + tm.k_drag * cda * v ** 3 + tm.f_db_kn[None] * v)
+        # the terms by mobility.physics' functions (one home for each equation), broadcast over draws
+        return (p_mr_kw(r, v) + p_grade_kw(m, dh) + p_inertia_kw(m, tm.gamma[None], a, v)
+                + p_drag_kw(tm.rho_kg_m3, 1.0, cda, v) + p_drawbar_kw(tm.f_db_kn[None] * 1000.0, v))
 
 
 def power_draws(frames: pl.DataFrame, power: pl.DataFrame, cfg, info: dict, n_draws: int,
