@@ -140,21 +140,17 @@ def height_segments(t_s: np.ndarray, seg: np.ndarray, has_fix: np.ndarray, no_fi
 
 
 def grade_over_distance(x_m: np.ndarray, h_m: np.ndarray, hseg: np.ndarray, use: np.ndarray,
-                        window_m: float = WINDOW_M, return_se: bool = False):
+                        window_m: float = WINDOW_M) -> np.ndarray:
     """Road grade dh/dx (dimensionless) per row: the least-squares slope of h against x over the
     ``use`` rows (moving, with a height) of the same height segment within ±window_m/2 of the row's
     x. NaN where the row is not used or its points span less than ``MIN_SPAN_M`` of road.
-    Sums are taken relative to the row itself (exact for a linear h, whatever x is). With
-    ``return_se``, also the slope's standard error sqrt(s²/Sxx), s² the residual variance (n − 2
-    degrees of freedom; NaN with fewer than 3 points); its heights' errors are taken independent,
-    so it understates the error of a receiver whose height drifts slowly."""
+    Sums are taken relative to the row itself (exact for a linear h, whatever x is)."""
     n = len(x_m)
     g = np.full(n, np.nan)
-    se = np.full(n, np.nan)
     ok = np.asarray(use, bool) & np.isfinite(x_m) & np.isfinite(h_m) & (hseg >= 0)
     idx = np.flatnonzero(ok)
     if len(idx) < 2:
-        return (g, se) if return_se else g
+        return g
     x, h, s = np.asarray(x_m, float)[idx], np.asarray(h_m, float)[idx], hseg[idx]
     # rows sorted by (segment, x): x is non-decreasing within a segment already
     half = 0.5 * window_m
@@ -168,7 +164,6 @@ def grade_over_distance(x_m: np.ndarray, h_m: np.ndarray, hseg: np.ndarray, use:
     sh = np.zeros(m)
     sxx = np.zeros(m)
     sxh = np.zeros(m)
-    shh = np.zeros(m)
     xmin = np.zeros(m)
     xmax = np.zeros(m)
     ar = np.arange(m)
@@ -186,7 +181,6 @@ def grade_over_distance(x_m: np.ndarray, h_m: np.ndarray, hseg: np.ndarray, use:
         sh += dh
         sxx += dx * dx
         sxh += dx * dh
-        shh += dh * dh
         xmin = np.minimum(xmin, dx)
         xmax = np.maximum(xmax, dx)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -196,10 +190,4 @@ def grade_over_distance(x_m: np.ndarray, h_m: np.ndarray, hseg: np.ndarray, use:
     span_ok = (xmax - xmin) >= min(MIN_SPAN_M, window_m)
     good = span_ok & (var > 0)
     g[idx] = np.where(good, slope, np.nan)
-    if not return_se:
-        return g
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rss = np.clip((shh - sh * sh / sn) - slope * cov, 0.0, None)
-        s_e = np.sqrt(rss / (sn - 2) / var)
-    se[idx] = np.where(good & (sn >= 3), s_e, np.nan)
-    return g, se
+    return g
