@@ -333,8 +333,11 @@ class Lake:
 
     def _staged_columns(self, vehicle_id: str, mission_id: str, version: str) -> dict[str, list[str] | None]:
         """table -> the columns it staged for this mission under ``version`` (None: not recorded)."""
-        return {mk["table"]: mk.get("columns") for mk in self._markers(version)
-                if mk["vehicle_id"] == vehicle_id and mk["mission_id"] == mission_id}
+        return {mk["table"]: mk.get("columns") for mk in self._mission_markers(version, vehicle_id, mission_id)}
+
+    def _mission_markers(self, version: str, v: str, m: str) -> list[dict]:
+        """The staging markers of this mission under ``version`` (one listing of the version)."""
+        return [mk for mk in self._markers(version) if mk["vehicle_id"] == v and mk["mission_id"] == m]
 
     def publish(self, vehicle_id: str, mission_id: str, version: str, *, clear_others: bool = True,
                 tables: list[str] | None = None) -> dict:
@@ -347,7 +350,8 @@ class Lake:
         check_id(vehicle_id, "vehicle_id")
         check_id(mission_id, "mission_id")
         check_version(version)
-        marks = self._staged_columns(vehicle_id, mission_id, version)
+        mine = self._mission_markers(version, vehicle_id, mission_id)  # listed once, dropped below
+        marks = {mk["table"]: mk.get("columns") for mk in mine}
         staged = tables if tables is not None else sorted(marks)
         for t in staged:
             check_table(t)
@@ -359,28 +363,31 @@ class Lake:
         rows += [(t, vehicle_id, mission_id, "", "deleted") for t in cleared]
         if rows:
             self._publish_rows(rows)
-        self._drop_markers(version, vehicle_id, mission_id)
+        self._drop_markers(version, mine)
         return {"version": version, "tables": sorted(staged), "cleared": cleared}
 
     def discard(self, vehicle_id: str, mission_id: str, version: str) -> None:
         """Forget a staged version of the mission (its invisible rows go at the next maintain)."""
-        for mk in self._markers(version):
-            if mk["vehicle_id"] == vehicle_id and mk["mission_id"] == mission_id:
-                self._abandon(version, mk)
+        self._abandon(version, self._mission_markers(version, vehicle_id, mission_id))
 
-    def _abandon(self, version: str, mk: dict) -> None:
-        # an abandoned version is recorded as such so that maintenance can remove its rows
-        self._publish_rows([(mk["table"], mk["vehicle_id"], mk["mission_id"], version, "abandoned")])
-        self._drop_markers(version, mk["vehicle_id"], mk["mission_id"], tables=[mk["table"]])
+    def _abandon(self, version: str, marks: list[dict]) -> None:
+        # an abandoned version is recorded as such so that maintenance can remove its rows: every
+        # marker given in one publish-log commit, then the markers dropped
+        if not marks:
+            return
+        self._publish_rows([(mk["table"], mk["vehicle_id"], mk["mission_id"], version, "abandoned")
+                            for mk in marks])
+        self._drop_markers(version, marks)
 
-    def _drop_markers(self, version: str, v: str, m: str, tables: list[str] | None = None) -> None:
+    def _drop_markers(self, version: str, marks: list[dict]) -> None:
+        """Remove these markers (as :meth:`_markers` read them) of ``version``, and the version's
+        folder once it is empty."""
         d = f"{self.root}/{STAGING}/{version}"
-        for mk in self._markers(version):
-            if mk["vehicle_id"] == v and mk["mission_id"] == m and (tables is None or mk["table"] in tables):
-                try:
-                    self.fs.rm(f"{d}/{mk['table']}.{v}.{m}.json")
-                except FileNotFoundError:
-                    pass
+        for mk in marks:
+            try:
+                self.fs.rm(f"{d}/{mk['table']}.{mk['vehicle_id']}.{mk['mission_id']}.json")
+            except FileNotFoundError:
+                pass
         try:
             if not self.fs.ls(d, detail=False):
                 self.fs.rmdir(d)
@@ -695,9 +702,7 @@ class Lake:
         for ver in versions:
             if not VERSION_RE.fullmatch(ver):
                 continue
-            for mk in self._markers(ver):
-                if mk.get("written_at_us", 0) < cutoff_us:
-                    self._abandon(ver, mk)
+            self._abandon(ver, [mk for mk in self._markers(ver) if mk.get("written_at_us", 0) < cutoff_us])
 
 
 # -- helpers --------------------------------------------------------------------------------------
