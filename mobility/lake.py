@@ -632,17 +632,20 @@ class Lake:
                 vers = removable.get(t, [])
                 if vers:
                     st["rows_deleted"] = _delete_in(dt, VERSION_COL, vers)
-            dt = self._delta(t)
+            # the table opened once: brought to its latest version by reading only the new commits
+            # (what a re-open gave, without loading the log again)
+            dt.update_incremental()
             res = _retry(lambda dt=dt: dt.optimize.compact(target_size=target_size))
             st["files_compacted"] = res.get("numFilesRemoved", 0) if res else 0
-            dt = self._delta(t)
+            dt.update_incremental()
             dt.create_checkpoint()
             if vacuum:
                 keep = [keep_versions[t]] if keep_versions and t in keep_versions else None
                 st["files_vacuumed"] = len(dt.vacuum(retention_hours=int(retention_hours) if retention_hours >= 1 else 0,
                                                      dry_run=False, enforce_retention_duration=False,
                                                      keep_versions=keep))
-            st["files_after"] = len(self._delta(t).file_uris())
+            dt.update_incremental()
+            st["files_after"] = len(dt.file_uris())
             stats["tables"][t] = st
         self._sweep_markers(cutoff)
         return stats
