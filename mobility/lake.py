@@ -475,14 +475,15 @@ class Lake:
         dt = self._delta(table) if ver is not None else None
         if dt is None:
             raise FileNotFoundError(f"{self.uri(table)}: no rows of {vehicle_id}/{mission_id}")
-        have = list(_table_schema(dt))
+        schema = _table_schema(dt)
+        have = list(schema)
         # the columns this version wrote (not the union every mission made), selected in the scan
         own = [c for c in (cols if cols is not None else have) if c in have and c not in (*ID_COLUMNS, VERSION_COL)]
         keep = [*([c for c in ID_COLUMNS if c in have] if ids else []), *own]
-        return _restore(self._mission_rows(dt, vehicle_id, mission_id, ver, keep), table)
+        return _restore(self._mission_rows(dt, schema, vehicle_id, mission_id, ver, keep), table)
 
-    def _mission_rows(self, dt, v: str, m: str, ver: str, keep: list[str]) -> pl.DataFrame:
-        """Columns ``keep`` of the rows of (``v``, ``m``, version ``ver``). A local table whose
+    def _mission_rows(self, dt, schema: dict, v: str, m: str, ver: str, keep: list[str]) -> pl.DataFrame:
+        """Columns ``keep`` (of the table's ``schema``) of the rows of (``v``, ``m``, version ``ver``). A local table whose
         protocol needs nothing beyond plain Parquet files (no deletion vectors, no column mapping)
         is read by polars' own Parquet reader over the snapshot's data files, pruned by their
         statistics: a file whose every row is of this mission and version (min = max, no nulls:
@@ -498,7 +499,6 @@ class Lake:
         proto = dt.protocol()
         if _is_remote(self.root) or not set(proto.reader_features or ()) <= _PLAIN_READER_FEATURES:
             return pl.scan_delta(dt).filter(filt).select(keep).collect()
-        schema = _table_schema(dt)
         import pyarrow as pa
 
         aa = pl.DataFrame(pa.table(dt.get_add_actions(flatten=True)))
