@@ -261,9 +261,8 @@ def ingest(landing: str | Path, lake: str | Path, *, force: bool = False, progre
         instance = instance or _instance()
     resources = build_resources(landing, lake)
     if todo:
-        instance.add_dynamic_partitions(missions_partitions.name,
-                                        [m.key for m in todo if not instance.has_dynamic_partition(
-                                            missions_partitions.name, m.key)])
+        have = set(instance.get_dynamic_partitions(missions_partitions.name))  # one query, not one per mission
+        instance.add_dynamic_partitions(missions_partitions.name, [m.key for m in todo if m.key not in have])
     bar = None
     if progress and todo:
         from tqdm import tqdm
