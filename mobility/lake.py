@@ -184,11 +184,12 @@ class Lake:
 
     def _delta(self, table: str):
         from deltalake import DeltaTable
+        from deltalake.exceptions import TableNotFoundError
 
-        uri = self.uri(table)
-        if not DeltaTable.is_deltatable(uri, storage_options=self.storage_options or None):
+        try:  # opened directly: an is_deltatable() check first listed the log once more per open
+            return DeltaTable(self.uri(table), storage_options=self.storage_options or None)
+        except TableNotFoundError:  # no folder, or no commit in it yet
             return None
-        return DeltaTable(uri, storage_options=self.storage_options or None)
 
     # -- writing ----------------------------------------------------------------------------------
     def write(self, table: str, vehicle_id: str, mission_id: str, df: pl.DataFrame, *,
