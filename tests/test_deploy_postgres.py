@@ -44,7 +44,15 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def postgres_url(tmp_path_factory):
+    import importlib.util
+
     import psycopg2
+
+    if importlib.util.find_spec("dagster_postgres") is None:  # .ci/run installs it (--no-deps: its pin)
+        if os.environ.get("CI"):
+            pytest.fail("dagster-postgres is not installed (.ci/run installs dagster-postgres==0.29.27 --no-deps)")
+        pytest.skip("dagster-postgres is not installed: pip install --no-deps dagster-postgres==0.29.27 "
+                    "(docs/DEPLOY.md)")
 
     url = os.environ.get("MOBILITY_TEST_POSTGRES_URL")
     proc_dir = None
